@@ -1,0 +1,149 @@
+"""Aerodynamic and rotor-inertia effects, each a small component behind one protocol.
+
+Each component sees the same :class:`AeroInput` once per physics step and either scales rotor
+thrust (ground effect) or adds a body-frame wrench (drag, gyroscopic torque). The task applies
+the summed wrench through ``xfrc_applied``. Equations follow ``shared/docs/model.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from mjquad.vehicle import VehicleParams
+
+RPM_TO_RADPS = 2.0 * np.pi / 60.0
+
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+
+
+@dataclass(frozen=True)
+class AeroInput:
+    """What the components may use, for N drones.
+
+    Attributes:
+        R_WB: Body-to-world rotations, (N, 3, 3).
+        v_W: Linear velocities, world frame, (N, 3), m/s.
+        w_B: Angular velocities, body frame, (N, 3), rad/s.
+        rotor_height_m: Height of each rotor hub above the floor, (N, 4), m.
+        speed_rpm: Rotor speeds, (N, 4), RPM.
+        speed_rate_rpmps: Rotor accelerations, (N, 4), RPM/s.
+        wind_W: Wind velocity at each drone, world frame, (N, 3) m/s, or None for still air.
+    """
+
+    R_WB: np.ndarray
+    v_W: np.ndarray
+    w_B: np.ndarray
+    rotor_height_m: np.ndarray
+    speed_rpm: np.ndarray
+    speed_rate_rpmps: np.ndarray
+    wind_W: np.ndarray | None
+
+
+class AeroComponent(Protocol):
+    """One effect; the flags say which of the two methods does anything."""
+
+    name: str
+    scales_thrust: bool
+    adds_wrench: bool
+
+    def thrust_scale(self, inp: AeroInput) -> np.ndarray | None:
+        """Multiplicative thrust factor per rotor, (N, 4), or None."""
+
+    def add_wrench_B(self, inp: AeroInput, F_B: np.ndarray, tau_B: np.ndarray) -> None:
+        """Adds this effect's force [N] and torque [N m] (body frame, at the CoM) in place."""
+
+
+class GroundEffect:
+    """Cheeseman–Bennett ground effect (THESIS eq 2.19): T_IGE / T_OGE = 1 / (1 - (R / 4z)^2).
+
+    The formula is singular at z = R/4; the rotor height is clamped to ``z >= clamp * R``
+    (model.md 2.3 suggests 0.6 R, giving at most a factor 1.21).
+    """
+
+    name = "ground_effect"
+    scales_thrust = True
+    adds_wrench = False
+
+    def __init__(self, params: VehicleParams, *, clamp: float = 0.6) -> None:
+        if not clamp > 0.25:
+            raise ValueError(f"ground effect clamp must be > 0.25 rotor radii, got {clamp!r}")
+        self.radius_m = params.rotor_radius_m
+        self.z_min_m = clamp * params.rotor_radius_m
+        self._k = (params.rotor_radius_m / 4.0) ** 2
+
+    def ratio(self, height_m: np.ndarray) -> np.ndarray:
+        """T_IGE / T_OGE at rotor height ``height_m`` (any shape)."""
+        z = np.maximum(height_m, self.z_min_m)
+        return 1.0 / (1.0 - self._k / (z * z))
+
+    def thrust_scale(self, inp: AeroInput) -> np.ndarray:
+        return self.ratio(inp.rotor_height_m)
+
+    def add_wrench_B(self, inp: AeroInput, F_B: np.ndarray, tau_B: np.ndarray) -> None:
+        return None
+
+
+class BodyDrag:
+    """Quadratic body drag on the air-relative velocity: F = -1/2 rho (C A) v |v| per body axis."""
+
+    name = "body_drag"
+    scales_thrust = False
+    adds_wrench = True
+
+    def __init__(self, params: VehicleParams, *, air_density_kgpm3: float) -> None:
+        if not air_density_kgpm3 >= 0:
+            raise ValueError(f"air density must be >= 0, got {air_density_kgpm3!r}")
+        self.coef = 0.5 * air_density_kgpm3 * params.body_drag_area_m2
+
+    def force_B(self, R_WB: np.ndarray, v_rel_W: np.ndarray) -> np.ndarray:
+        """Drag force in the body frame for air-relative velocity ``v_rel_W`` (N, 3), N."""
+        v_B = np.matmul(v_rel_W[:, None, :], R_WB)[:, 0]  # R^T v
+        return -self.coef * v_B * np.abs(v_B)
+
+    def thrust_scale(self, inp: AeroInput) -> None:
+        return None
+
+    def add_wrench_B(self, inp: AeroInput, F_B: np.ndarray, tau_B: np.ndarray) -> None:
+        v_rel = inp.v_W if inp.wind_W is None else inp.v_W - inp.wind_W
+        F_B += self.force_B(inp.R_WB, v_rel)
+
+
+class RotorInertia:
+    """Gyroscopic torque of the spinning rotors and the reaction to their acceleration.
+
+    Rotor angular momentum in the body frame: h = Jr * sum_i s_i Omega_i a_i (s_i the spin,
+    a_i the rotor axis). The airframe feels ``-w_B x h`` (SEED eq 45's Jr*Omega_r terms) and
+    ``-Jr * sum_i s_i dOmega_i/dt a_i`` (the inertial counter-torque of THESIS eq 2.21).
+    """
+
+    name = "rotor_inertia"
+    scales_thrust = False
+    adds_wrench = True
+
+    def __init__(self, params: VehicleParams) -> None:
+        self.axis_spin = params.rotor_inertia_kgm2 * RPM_TO_RADPS * (
+            params.spin[:, None] * params.rotor_axis_B
+        )  # (4, 3): Jr s_i a_i per RPM
+
+    def thrust_scale(self, inp: AeroInput) -> None:
+        return None
+
+    def add_wrench_B(self, inp: AeroInput, F_B: np.ndarray, tau_B: np.ndarray) -> None:
+        h = inp.speed_rpm @ self.axis_spin  # (N, 3) angular momentum, N m s
+        # tau -= w x h (einsum with the Levi-Civita tensor: one call, np.cross costs ~15 us).
+        tau_B -= np.einsum("ijk,nj,nk->ni", _LEVI_CIVITA, inp.w_B, h)
+        tau_B -= inp.speed_rate_rpmps @ self.axis_spin
+
+
+def default_components(params: VehicleParams, *, air_density_kgpm3: float) -> list:
+    """Ground effect, body drag and rotor inertia: the full model of model.md."""
+    return [
+        GroundEffect(params),
+        BodyDrag(params, air_density_kgpm3=air_density_kgpm3),
+        RotorInertia(params),
+    ]

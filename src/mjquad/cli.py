@@ -1,0 +1,157 @@
+"""`mjquad` command line: simulate, fit-thrust, scenarios.
+
+Exit codes: 0 the run completed; 2 bad input (one line on stderr naming file, key and value);
+3 the run ended early (collision, crash, divergence, blocked); its outputs are still written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EXIT_OK, EXIT_USAGE, EXIT_RUN_FAILED = 0, 2, 3
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+        self.exit(EXIT_USAGE, f"mjquad: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="mjquad", description="MuJoCo simulator for teams of OS4 quadrotors.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    s = sub.add_parser("simulate", help="run a scenario headless; write .rrd and metrics JSON")
+    s.add_argument("--scenario", required=True, help="built-in name (see `mjquad scenarios`) "
+                   "or path to a TOML file")
+    s.add_argument("--controller", choices=("pid", "backstepping"),
+                   help="override the scenario's [controller] type")
+    s.add_argument("--gains", help="gain preset name or TOML file (overrides the scenario)")
+    s.add_argument("--seed", type=int, help="override the scenario's seed")
+    s.add_argument("--out", type=Path, help="rerun recording path (default runs/<name>.rrd)")
+    s.add_argument("--metrics", type=Path, help="metrics JSON path (default runs/<name>.json)")
+    s.add_argument("--no-record", action="store_true", help="skip the rerun recording")
+    f = sub.add_parser("fit-thrust", help="fit the thrust-RPM polynomial to Table 2")
+    f.add_argument("--table", type=Path, help="CSV with columns rpm,thrust_n "
+                   "(default: the seed's Table 2)")
+    sub.add_parser("scenarios", help="list the built-in scenarios")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `mjquad` console script."""
+    import os
+
+    # mjquad never renders; without this dm_control probes GLFW and warns on headless machines.
+    os.environ.setdefault("MUJOCO_GL", "disable")
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "simulate":
+            return _simulate(args)
+        if args.command == "fit-thrust":
+            return _fit_thrust(args)
+        if args.command == "scenarios":
+            return _scenarios()
+    except (ValueError, FileNotFoundError) as e:  # ScenarioError, GainsError are ValueErrors
+        print(f"mjquad: error: {str(e).splitlines()[0]}", file=sys.stderr)
+        return EXIT_USAGE
+    return EXIT_USAGE
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from mjquad import metrics, scenario, sim
+
+    if args.seed is not None and args.seed < 0:
+        raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
+    sc = scenario.load(args.scenario)
+    controller = args.controller or sc.controller.type
+    seed = sc.seed if args.seed is None else args.seed
+    stem = f"{sc.name}_{controller}_seed{seed}"
+    rrd = args.out or Path("runs") / f"{stem}.rrd"
+    mjson = args.metrics or Path("runs") / f"{stem}.json"
+    for path, flag in ((rrd, "--out"), (mjson, "--metrics")):
+        if path.exists() and path.is_dir():
+            raise ValueError(f"{flag} = {path}: is a directory, expected a file path")
+    built = sim.build(sc, controller=args.controller, gains=args.gains, seed=seed)
+    result = sim.execute(built, seed=seed)
+    written = [metrics.write_json(result.metrics, mjson)]
+    if not args.no_record:
+        from mjquad.recording import write_rrd
+
+        written.append(write_rrd(result, rrd))
+    print(_summary(result))
+    for path in written:
+        print(f"wrote {path}")
+    return EXIT_OK if result.status == "completed" else EXIT_RUN_FAILED
+
+
+def _summary(result) -> str:
+    m = result.metrics
+    team = m["team"]
+    lines = [
+        f"scenario {result.scenario}  controller {result.controller}  seed {result.seed}  "
+        f"drones {m['n_drones']}",
+        f"status   {result.status}" + (f" ({result.message})" if result.message else ""),
+        f"time     {m['sim_time_s']:.2f} s simulated in {m['wall_time_s']:.2f} s "
+        f"({m['real_time_factor']:.1f}x real time, {m['physics_steps']} physics steps)",
+    ]
+
+    def fmt(v, unit=""):
+        return "n/a" if v is None else f"{v:.3f}{unit}"
+
+    lines.append(f"team     min separation {fmt(team['min_separation_m'], ' m')}, "
+                 f"min obstacle clearance {fmt(team['min_obstacle_clearance_m'], ' m')}, "
+                 f"collisions {team['collisions']}, mission complete {team['mission_complete']}")
+    for d in m["drones"][:10]:
+        a = d["altitude"]
+        lines.append(
+            f"drone {d['id']:<3} {d['role']:<8} tracking RMS {fmt(d['tracking_error_rms_m'], ' m')}"
+            f"  altitude: rise {fmt(a['rise_time_s'], ' s')}, overshoot "
+            f"{fmt(a['overshoot_pct'], ' %')}, settling {fmt(a['settling_time_s'], ' s')}")
+    if len(m["drones"]) > 10:
+        lines.append(f"... and {len(m['drones']) - 10} more drones in the metrics JSON")
+    sat = m["counters"]
+    if any(sat.values()):
+        lines.append("saturation " + ", ".join(f"{k} {v}" for k, v in sat.items()))
+    return "\n".join(lines)
+
+
+def _fit_thrust(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from mjquad import thrust
+    from mjquad.resources import os4_model_path, thrust_table_path
+
+    table = thrust.load_table(args.table or thrust_table_path())
+    fit = thrust.fit(table)
+    c = np.array(fit.coefficients)
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_path(str(os4_model_path()))
+    mass = float(model.body("base").subtreemass[0])
+    g = float(np.linalg.norm(model.opt.gravity))
+    hover_t = mass * g / 4
+    print(f"table        {table.source} ({table.speed_rpm.size} points)")
+    print("model        T(w) = c2 w^2 + c3 w^3   [T in N, w in RPM], non-negative least squares")
+    print(f"coefficients c2 = {c[2]:.8e} N/RPM^2, c3 = {c[3]:.8e} N/RPM^3")
+    print(f"residual     RMS {fit.rms_residual_n:.4f} N, max {fit.max_residual_n:.4f} N")
+    print(f"hover        m = {mass} kg, g = {g} m/s^2: T = {hover_t:.4f} N per rotor at "
+          f"{float(thrust.invert(c, hover_t)):.1f} RPM")
+    print(f"max          T({table.speed_rpm[-1]:.0f} RPM) = "
+          f"{float(thrust.evaluate(c, table.speed_rpm[-1])):.4f} N")
+    print(f'os4.xml      <numeric name="thrust_poly" data="0 0 {c[2]:.7e} {c[3]:.7e}"/>')
+    return EXIT_OK
+
+
+def _scenarios() -> int:
+    from mjquad import scenario
+    from mjquad.resources import scenario_dir
+
+    for path in sorted(scenario_dir().glob("*.toml")):
+        sc = scenario.load(path)
+        print(f"{path.stem:<14} {sc.description}")
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

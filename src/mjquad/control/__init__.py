@@ -1,0 +1,1 @@
+"""Flight controllers, vectorised over the team."""

@@ -1,0 +1,109 @@
+"""What every controller consumes and produces."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from mjquad.vehicle import VehicleParams
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Per-drone reference.
+
+    Attributes:
+        p_W: Desired positions, world frame, (N, 3), m.
+        v_W: Desired velocities, (N, 3), m/s.
+        a_W: Desired accelerations (feed-forward), (N, 3), m/s^2.
+        yaw_rad: Desired heading, (N,), rad.
+    """
+
+    p_W: np.ndarray
+    v_W: np.ndarray
+    a_W: np.ndarray
+    yaw_rad: np.ndarray
+
+    @classmethod
+    def hold(cls, p_W: np.ndarray, yaw_rad: np.ndarray | None = None) -> Reference:
+        """Hold positions ``p_W`` (N, 3) with zero velocity and acceleration."""
+        p = np.asarray(p_W, dtype=float)
+        n = p.shape[0]
+        return cls(p, np.zeros((n, 3)), np.zeros((n, 3)),
+                   np.zeros(n) if yaw_rad is None else np.asarray(yaw_rad, float))
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What a drone's controller sees of itself (noisy when sensors say so).
+
+    Attributes:
+        p_W: Position, (N, 3), m.
+        v_W: Velocity, (N, 3), m/s.
+        rpy_rad: Roll, pitch, yaw (Z-Y-X), (N, 3), rad.
+        rpy_rate_radps: Euler angle rates, (N, 3), rad/s.
+        w_B: Body angular velocity (gyro), (N, 3), rad/s.
+        rotor_speed_rpm: Rotor speeds, (N, 4), RPM.
+    """
+
+    p_W: np.ndarray
+    v_W: np.ndarray
+    rpy_rad: np.ndarray
+    rpy_rate_radps: np.ndarray
+    w_B: np.ndarray
+    rotor_speed_rpm: np.ndarray
+
+
+class Controller(Protocol):
+    """A decentralised controller: row i of every output depends on row i of the inputs only."""
+
+    name: str
+
+    def reset(self, n_drones: int) -> None:
+        """Clears integrators and filters for a team of ``n_drones``."""
+
+    def compute(self, meas: Measurement, ref: Reference, dt_s: float) -> np.ndarray:
+        """U1 [N], U2..U4 [N m] per drone, shape (N, 4)."""
+
+
+def desired_attitude(
+    a_W: np.ndarray, yaw_rad: np.ndarray, params: VehicleParams, *, max_tilt_rad: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vertical force and roll/pitch that produce the desired acceleration (model.md 4.2).
+
+    Exact inversion of x_dd = ux U1/m, y_dd = uy U1/m, z_dd = -g + c(phi)c(theta) U1/m for the
+    thrust direction, with the tilt limited to ``max_tilt_rad``. The controllers then divide
+    the vertical force by c(phi)c(theta) of the *measured* attitude (SEED eq 71).
+
+    Args:
+        a_W: Desired accelerations, (N, 3), m/s^2.
+        yaw_rad: Heading, (N,), rad.
+        params: Vehicle parameters (mass, g).
+        max_tilt_rad: Limit on |phi_d| and |theta_d|.
+
+    Returns:
+        (f_z (N,) vertical force in N, phi_d (N,), theta_d (N,) in rad).
+    """
+    m, g = params.mass_kg, params.gravity_mps2
+    f = m * (a_W + np.array([0.0, 0.0, g]))
+    f[:, 2] = np.maximum(f[:, 2], 0.1 * m * g)  # never ask for downward thrust
+    u1 = np.linalg.norm(f, axis=1)
+    ux, uy = f[:, 0] / u1, f[:, 1] / u1
+    s, c = np.sin(yaw_rad), np.cos(yaw_rad)
+    phi = np.arcsin(np.clip(ux * s - uy * c, -1.0, 1.0))
+    theta = np.arcsin(np.clip((ux * c + uy * s) / np.cos(phi), -1.0, 1.0))
+    lim = max_tilt_rad
+    return f[:, 2], np.clip(phi, -lim, lim), np.clip(theta, -lim, lim)
+
+
+def collective_thrust(f_z: np.ndarray, rpy_rad: np.ndarray, *, min_cos: float = 0.5) -> np.ndarray:
+    """U1 = f_z / (cos(phi) cos(theta)) with the measured attitude (SEED eq 71), (N,) N."""
+    c = np.maximum(np.cos(rpy_rad[:, 0]) * np.cos(rpy_rad[:, 1]), min_cos)
+    return f_z / c
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angle(s) wrapped to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi

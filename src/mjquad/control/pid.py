@@ -1,0 +1,133 @@
+"""The seed's "PID": feedback-linearised PD attitude loops, altitude PD(+I), position loop.
+
+Attitude (SEED eq 55-64, 69; model.md 5.1), per axis j in (roll, pitch, yaw) with the seed's
+b = (l/Ixx, l/Iyy, 1/Izz) and a = (a1, a3, a5):
+
+    eq64 reading:  U*_j = (1/b_j) (K_j x_dot_j - a_j x x) + W_j (x_d - x)
+                   closed loop  x_dd = K_j x_dot + b_j W_j (x_d - x)
+    rate reading:  U*_j = K_j x_dot_j - (a_j / b_j) x x + W_j (x_d - x)
+                   closed loop  x_dd = b_j K_j x_dot + b_j W_j (x_d - x)
+
+U* is in the seed's units (force for roll and pitch); the moments are U2 = l U*_2, U3 = l U*_3,
+U4 = U*_4. Altitude (SEED eq 71-72, z up): U1 = m (g + r_z) / (c(phi) c(theta)),
+r_z = kp (z_d - z) + kd (z_d_dot - z_dot) + ki int(z_d - z) + z_d_ddot. Position: the same PID on
+x and y gives a desired acceleration, turned into (phi_d, theta_d) by the exact inversion of
+model.md 4.2. Integrators are clamped (anti-windup) and frozen while the mixer saturates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mjquad.control.base import (
+    Measurement,
+    Reference,
+    collective_thrust,
+    desired_attitude,
+    wrap_angle,
+)
+from mjquad.vehicle import VehicleParams
+
+READINGS = ("eq64", "rate")
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Gains of the seed's PID controller (units in the module docstring).
+
+    Attributes:
+        reading: How the attitude rate gains K are read (``"eq64"`` or ``"rate"``, model.md 5.3).
+        K: Attitude rate gains (roll, pitch, yaw), < 0.
+        W: Attitude angle gains (roll, pitch, yaw), > 0.
+        z_kp, z_kd, z_ki: Altitude gains, 1/s^2, 1/s, 1/s^3.
+        xy_kp, xy_kd, xy_ki: Horizontal position gains, same units.
+        max_tilt_rad: Limit on the roll/pitch references.
+        z_int_limit_m_s, xy_int_limit_m_s: Anti-windup bounds of the error integrals, m s.
+    """
+
+    reading: str
+    K: tuple[float, float, float]
+    W: tuple[float, float, float]
+    z_kp: float
+    z_kd: float
+    z_ki: float
+    xy_kp: float
+    xy_kd: float
+    xy_ki: float
+    max_tilt_rad: float = 0.5
+    z_int_limit_m_s: float = 2.0
+    xy_int_limit_m_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.reading not in READINGS:
+            raise ValueError(f"pid reading must be one of {READINGS}, got {self.reading!r}")
+        if any(k >= 0 for k in self.K):
+            raise ValueError(f"pid K (attitude rate gains) must all be < 0, got {self.K}")
+        if any(w <= 0 for w in self.W):
+            raise ValueError(f"pid W (attitude angle gains) must all be > 0, got {self.W}")
+        for name in ("z_kp", "z_kd", "xy_kp", "xy_kd"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"pid {name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("z_ki", "xy_ki"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"pid {name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0 < self.max_tilt_rad < np.pi / 2:
+            raise ValueError(f"pid max_tilt_rad must be in (0, pi/2), got {self.max_tilt_rad!r}")
+
+
+class PIDController:
+    """The seed's PID, vectorised: row i of the output depends on row i of the inputs only."""
+
+    name = "pid"
+
+    def __init__(self, params: VehicleParams, gains: PIDGains) -> None:
+        self.params = params
+        self.gains = gains
+        Ixx, Iyy, Izz = params.inertia_kgm2
+        l = params.arm_length_m
+        self.b = np.array([l / Ixx, l / Iyy, 1.0 / Izz])
+        self.a = np.array([(Iyy - Izz) / Ixx, (Izz - Ixx) / Iyy, (Ixx - Iyy) / Izz])
+        self.moment_scale = np.array([l, l, 1.0])
+        self.K = np.asarray(gains.K, float)
+        self.W = np.asarray(gains.W, float)
+        self.reset(0)
+
+    def reset(self, n_drones: int) -> None:
+        self.int_z = np.zeros(n_drones)
+        self.int_xy = np.zeros((n_drones, 2))
+
+    def compute(self, meas: Measurement, ref: Reference, dt_s: float,
+                saturated: np.ndarray | None = None) -> np.ndarray:
+        g = self.gains
+        e_p = ref.p_W - meas.p_W
+        e_v = ref.v_W - meas.v_W
+        hold = np.zeros(e_p.shape[0], bool) if saturated is None else saturated
+        live = ~hold
+        self.int_z[live] = np.clip(self.int_z[live] + e_p[live, 2] * dt_s,
+                                   -g.z_int_limit_m_s, g.z_int_limit_m_s)
+        self.int_xy[live] = np.clip(self.int_xy[live] + e_p[live, :2] * dt_s,
+                                    -g.xy_int_limit_m_s, g.xy_int_limit_m_s)
+        a = ref.a_W.copy()
+        a[:, :2] += g.xy_kp * e_p[:, :2] + g.xy_kd * e_v[:, :2] + g.xy_ki * self.int_xy
+        a[:, 2] += g.z_kp * e_p[:, 2] + g.z_kd * e_v[:, 2] + g.z_ki * self.int_z
+        f_z, phi_d, theta_d = desired_attitude(a, ref.yaw_rad, self.params,
+                                               max_tilt_rad=g.max_tilt_rad)
+        u = np.empty((e_p.shape[0], 4))
+        u[:, 0] = collective_thrust(f_z, meas.rpy_rad)
+        u[:, 1:] = self.attitude(meas, np.stack([phi_d, theta_d, ref.yaw_rad], axis=1))
+        return u
+
+    def attitude(self, meas: Measurement, rpy_d: np.ndarray) -> np.ndarray:
+        """FL-PD attitude law, (N, 3) desired angles -> (N, 3) moments U2..U4 [N m]."""
+        x_dot = meas.rpy_rate_radps
+        err = wrap_angle(rpy_d - meas.rpy_rad)
+        # Coupling products x4 x6, x2 x6, x2 x4 (pitch*yaw, roll*yaw, roll*pitch rates).
+        coupling = np.stack([x_dot[:, 1] * x_dot[:, 2], x_dot[:, 0] * x_dot[:, 2],
+                             x_dot[:, 0] * x_dot[:, 1]], axis=1)
+        if self.gains.reading == "eq64":
+            u_star = (self.K * x_dot - self.a * coupling) / self.b + self.W * err
+        else:
+            u_star = self.K * x_dot - self.a * coupling / self.b + self.W * err
+        return u_star * self.moment_scale

@@ -1,0 +1,155 @@
+"""Named metrics of a run, as written to the metrics JSON (null where a figure does not apply)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mjquad.result import Obstacle, Result
+from mjquad.stepresponse import step_metrics
+
+
+def obstacle_distance(p_W: np.ndarray, ob: Obstacle) -> np.ndarray:
+    """Distance from points (..., 3) to the surface of an obstacle (0 inside), m."""
+    c = np.asarray(ob.center_m)
+    d = p_W - c
+    if ob.shape == "box":
+        half = 0.5 * np.asarray(ob.size_m)
+        q = np.abs(d) - half
+        return np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+    radius, height = ob.size_m
+    radial = np.maximum(np.linalg.norm(d[..., :2], axis=-1) - radius, 0.0)
+    vertical = np.maximum(np.abs(d[..., 2]) - 0.5 * height, 0.0)
+    return np.hypot(radial, vertical)
+
+
+def min_pairwise_separation(p_W: np.ndarray, active: np.ndarray) -> float | None:
+    """Smallest distance between two active drones over all samples, m (None if N < 2)."""
+    T, N, _ = p_W.shape
+    if N < 2 or T == 0:
+        return None
+    best = np.inf
+    iu = np.triu_indices(N, 1)
+    for k in range(T):
+        d = np.linalg.norm(p_W[k, :, None, :] - p_W[k, None, :, :], axis=-1)[iu]
+        both = (active[k][:, None] & active[k][None, :])[iu]
+        if both.any():
+            best = min(best, float(d[both].min()))
+    return None if not np.isfinite(best) else best
+
+
+def attach(result: Result, built: Any) -> Result:
+    """Returns ``result`` with its ``metrics`` filled in."""
+    return dataclasses.replace(result, metrics=compute(result, built))
+
+
+def compute(result: Result, built: Any) -> dict[str, Any]:
+    """The metrics JSON document of a run."""
+    tr = result.trajectory
+    sc = built.scenario
+    mission = built.mission
+    n = tr.n_drones
+    t = tr.t_s
+    # Altitude step: from the start to the mission altitude; window ends when the mission departs.
+    t_end_step = mission.depart_s if mission.length_m > 0 else np.inf
+    win = t < t_end_step
+    track = t >= (mission.depart_s if mission.length_m > 0 else 0.0)
+    drones = []
+    for i in range(n):
+        z = tr.p_W[:, i, 2]
+        alt = dict(rise_time_s=None, overshoot_pct=None, settling_time_s=None,
+                   steady_state_error_m=None, noise_std_m=None)
+        if win.sum() > 2:
+            sm = step_metrics(np.concatenate([[0.0], t[win]]),
+                              np.concatenate([[_z0(built, i)], z[win]]),
+                              float(tr.p_ref_W[0, i, 2]))
+            alt.update(rise_time_s=sm.rise_time_s, overshoot_pct=sm.overshoot_pct,
+                       settling_time_s=sm.settling_time_s,
+                       steady_state_error_m=sm.steady_state_error_m)
+            if sm.settling_time_s is not None:
+                settled = win & (t >= sm.settling_time_s)
+                if settled.sum() > 2:
+                    alt["noise_std_m"] = float(np.std(z[settled]))
+        err = np.linalg.norm(tr.p_W[:, i] - tr.p_ref_W[:, i], axis=1)
+        sel = track & tr.active[:, i]
+        if mission.length_m == 0 and alt["settling_time_s"] is not None:
+            sel = sel & (t >= alt["settling_time_s"])
+        drones.append({
+            "id": i,
+            "role": result.roles[i],
+            "failed": bool(not tr.active[-1, i]) if len(t) else False,
+            "tracking_error_rms_m": _rms(err[sel]),
+            "max_deviation_m": float(err[sel].max()) if sel.any() else None,
+            "altitude": alt,
+        })
+    clearance = None
+    if result.obstacles and len(t):
+        clearance = float(min(obstacle_distance(tr.p_W, ob).min() for ob in result.obstacles))
+    followers = [i for i in range(n) if result.roles[i] != "leader"]
+    form_err = None
+    if followers and len(t):
+        e = np.linalg.norm(tr.p_W[:, followers] - tr.p_ref_W[:, followers], axis=2)
+        mask = track[:, None] & tr.active[:, followers]
+        form_err = e[mask] if mask.any() else None
+    leader = sc.team.leader
+    complete = result.status == "completed" and len(t) > 0 and bool(
+        np.linalg.norm(tr.p_W[-1, leader] - mission.points[-1]) < 2.0)
+    return {
+        "scenario": result.scenario,
+        "controller": result.controller,
+        "seed": result.seed,
+        "status": result.status,
+        "message": result.message,
+        "sim_time_s": result.sim_time_s,
+        "wall_time_s": result.wall_time_s,
+        "real_time_factor": result.sim_time_s / result.wall_time_s if result.wall_time_s else None,
+        "physics_steps": result.physics_steps,
+        "n_drones": n,
+        "counters": dict(result.counters),
+        "team": {
+            "min_separation_m": min_pairwise_separation(tr.p_W, tr.active),
+            "min_obstacle_clearance_m": clearance,
+            "collisions": sum(1 for e in result.events if e.kind == "collision"),
+            "formation_error_rms_m": _rms(form_err) if form_err is not None else None,
+            "formation_error_max_m": float(form_err.max()) if form_err is not None else None,
+            "mission_complete": complete,
+        },
+        "drones": drones,
+        "events": [dataclasses.asdict(e) for e in result.events],
+    }
+
+
+def _z0(built: Any, i: int) -> float:
+    return float(built.task._initial.p_W[i, 2])
+
+
+def _rms(x: np.ndarray | None) -> float | None:
+    if x is None or x.size == 0:
+        return None
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def write_json(metrics: dict[str, Any], path: str | Path) -> Path:
+    """Writes the metrics document (non-finite numbers become null)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_clean(metrics), indent=2) + "\n")
+    return path
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x

@@ -1,0 +1,69 @@
+"""Rotor bank: speed commands -> first-order motor lag -> thrust polynomial, for the whole team."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mjquad import thrust as thrust_poly
+from mjquad.vehicle import ROTORS, VehicleParams
+
+
+class RotorBank:
+    """Rotor speeds of N drones, integrated exactly over each physics step.
+
+    The lag ``dw/dt = (w_cmd - w) / tau`` is discretised exactly for a command held over the
+    step: ``w <- w_cmd + (w - w_cmd) * exp(-dt / tau)``. Commands are clipped to the measured
+    speed range and every clipped command is counted, never silently extrapolated.
+
+    Attributes:
+        speed_rpm: Actual rotor speeds, shape (N, 4), RPM.
+        cmd_rpm: Commands in force after clipping, shape (N, 4), RPM.
+        speed_saturations: Rotor commands that were outside the range and clipped.
+        thrust_saturations: Rotor thrusts clipped to the actuator's ctrl range.
+    """
+
+    def __init__(self, params: VehicleParams, n_drones: int, physics_timestep_s: float) -> None:
+        self.params = params
+        self.lo_rpm, self.hi_rpm = params.speed_range_rpm
+        self.alpha = float(np.exp(-physics_timestep_s / params.motor_time_constant_s))
+        self.speed_rpm = np.zeros((n_drones, ROTORS))
+        self.cmd_rpm = np.zeros((n_drones, ROTORS))
+        self.speed_saturations = 0
+        self.thrust_saturations = 0
+
+    def reset(self, speed_rpm: np.ndarray) -> None:
+        """Sets speeds and commands to ``speed_rpm`` (N, 4) (e.g. hover speed at take-off)."""
+        self.speed_rpm[:] = np.clip(speed_rpm, self.lo_rpm, self.hi_rpm)
+        self.cmd_rpm[:] = self.speed_rpm
+        self.speed_saturations = 0
+        self.thrust_saturations = 0
+
+    def command(self, cmd_rpm: np.ndarray) -> None:
+        """Sets new speed commands (N, 4) RPM, clipping to the measured range and counting."""
+        clipped = np.clip(cmd_rpm, self.lo_rpm, self.hi_rpm)
+        self.speed_saturations += int(np.count_nonzero(np.abs(clipped - cmd_rpm) > 1e-9))
+        self.cmd_rpm[:] = clipped
+
+    def thrust(self, scale: np.ndarray | None = None) -> np.ndarray:
+        """Thrust of each rotor at the current speed, (N, 4) N, clipped to the ctrl range.
+
+        Args:
+            scale: Optional multiplicative factor per rotor (ground effect), shape (N, 4).
+        """
+        t = thrust_poly.evaluate(self.params.thrust_poly, self.speed_rpm)
+        if scale is not None:
+            t *= scale
+        if t.max() > self.params.thrust_max_n:
+            self.thrust_saturations += int(np.count_nonzero(t > self.params.thrust_max_n))
+            np.minimum(t, self.params.thrust_max_n, out=t)
+        return t
+
+    def speed_rate(self) -> np.ndarray:
+        """dw/dt of each rotor, (N, 4), RPM/s."""
+        return (self.cmd_rpm - self.speed_rpm) / self.params.motor_time_constant_s
+
+    def advance(self) -> None:
+        """Advances the speeds by one physics step under the held command."""
+        self.speed_rpm -= self.cmd_rpm
+        self.speed_rpm *= self.alpha
+        self.speed_rpm += self.cmd_rpm

@@ -1,0 +1,222 @@
+"""Builds a scenario's world, task and composer Environment, runs it, returns a Result."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from dm_control import composer
+from dm_control.rl import control
+
+from mjquad import aero
+from mjquad import gains as gains_mod
+from mjquad.arena import TeamArena
+from mjquad.control.base import Controller, Reference
+from mjquad.control.pid import PIDController
+from mjquad.mission import Mission
+from mjquad.result import Result
+from mjquad.scenario import Scenario, ScenarioError
+from mjquad.task import DivergenceError, TeamTask
+from mjquad.team import TeamState, quat_from_euler_zyx
+from mjquad.vehicle import VehicleParams
+from mjquad.wind import ConstantWind, GustWind
+
+
+class UnsupportedError(ScenarioError):
+    """A scenario asks for a capability this version does not have (named in the message)."""
+
+
+@dataclass
+class Built:
+    """A ready-to-run simulation."""
+
+    scenario: Scenario
+    controller_name: str
+    env: composer.Environment
+    task: TeamTask
+    arena: TeamArena
+    mission: Mission
+    offsets_W: np.ndarray
+
+
+def _unsupported(sc: Scenario) -> None:
+    def fail(key: str, value: object, what: str) -> None:
+        raise UnsupportedError(f"{sc.source}: {key} = {value!r}: {what} is not available in "
+                               "this version of mjquad")
+    if sc.sensors.altitude_noise_std_m or sc.sensors.gyro_noise_std_radps:
+        fail("sensors", sc.sensors, "sensor noise")
+    if sc.wind.kind == "turbulence":
+        fail("wind.kind", sc.wind.kind, "Dryden turbulence")
+    if sc.reconfigure:
+        fail("reconfigure", sc.reconfigure[0], "formation reconfiguration")
+    if sc.team.formation not in ("line", "custom"):
+        fail("team.formation", sc.team.formation, "this formation shape")
+
+
+def team_offsets(sc: Scenario) -> np.ndarray:
+    """Per-drone offsets from the leader's reference, world frame, (N, 3) m."""
+    t = sc.team
+    if t.offsets_m:
+        off = np.array(t.offsets_m, dtype=float)
+        return off - off[t.leader]
+    idx = np.arange(t.size) - t.leader
+    return np.column_stack([np.zeros(t.size), -idx * t.spacing_m, np.zeros(t.size)])
+
+
+def landed_height_m(model: mujoco.MjModel, body_id: int) -> float:
+    """Height of the body origin when the vehicle stands level on the floor (z = 0), m."""
+    bottoms = []
+    for g in np.flatnonzero(model.geom_bodyid == body_id):
+        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
+            continue
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, model.geom_quat[g])
+        R = R.reshape(3, 3)
+        c, h = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
+        bottoms.append(model.geom_pos[g, 2] + (R @ c)[2] - np.abs(R[2]) @ h)
+    return -float(min(bottoms)) if bottoms else 0.0
+
+
+def make_controller(kind: str, gains_name: str, params: VehicleParams) -> Controller:
+    """The named controller with the named gains."""
+    if kind == "pid":
+        return PIDController(params, gains_mod.load("pid", gains_name))
+    raise UnsupportedError(f"controller {kind!r} is not available in this version of mjquad")
+
+
+def build(sc: Scenario, *, controller: str | None = None, gains: str | None = None,
+          seed: int | None = None, linear_transmission: bool = True) -> Built:
+    """Builds the world, task and environment for a scenario.
+
+    Args:
+        sc: The scenario.
+        controller: Overrides ``[controller] type``.
+        gains: Overrides ``[controller] gains`` (preset name or TOML path).
+        seed: Overrides the scenario's seed.
+        linear_transmission: See :mod:`mjquad.vehicle`.
+
+    Raises:
+        ScenarioError: for unsupported features; GainsError for a bad gain file.
+    """
+    _unsupported(sc)
+    kind = controller or sc.controller.type
+    gains_name = gains or sc.controller.gains
+    if kind == "pid":
+        gains_mod.load("pid", gains_name)  # validate before building anything
+    elif kind != "pid":
+        make_controller(kind, gains_name, None)  # raises
+    arena = TeamArena(n_drones=sc.team.size, physics_timestep_s=sc.physics.timestep_s,
+                      obstacles=sc.obstacles, integrator=sc.physics.integrator,
+                      linear_transmission=linear_transmission)
+    m = sc.mission
+    mission = Mission(start_m=m.start_m, altitude_m=m.altitude_m, waypoints_m=m.waypoints_m,
+                      speed_mps=m.speed_mps, depart_s=m.depart_s,
+                      yaw_rad=float(np.radians(m.yaw_deg)))
+    offsets = team_offsets(sc)
+    n = sc.team.size
+    # Standing on the floor below the start of each slot, rotors at rest.
+    probe = mujoco.MjModel.from_xml_string(arena.mjcf_model.to_xml_string(),
+                                           arena.mjcf_model.get_assets())
+    base_id = probe.body(arena.drones[0].mjcf_model.model + "/").id
+    z0 = landed_height_m(probe, base_id) + 1e-4
+    start = np.column_stack([np.broadcast_to(m.start_m, (n, 2)) + offsets[:, :2],
+                             np.full(n, z0)])
+    yaw = np.full(n, np.radians(m.yaw_deg))
+    initial = TeamState(p_W=start, q_WB=quat_from_euler_zyx(np.column_stack(
+        [np.zeros(n), np.zeros(n), yaw])), v_W=np.zeros((n, 3)), w_B=np.zeros((n, 3)))
+
+    def reference(t_s: float, state: TeamState) -> Reference:
+        lead = mission.leader(t_s)
+        return Reference(lead.p_W + offsets, np.repeat(lead.v_W, n, 0),
+                         np.repeat(lead.a_W, n, 0), np.repeat(lead.yaw_rad, n))
+
+    ph = sc.physics
+
+    def aero_factory(params: VehicleParams) -> list:
+        comps = []
+        if ph.ground_effect:
+            comps.append(aero.GroundEffect(params))
+        if ph.body_drag:
+            comps.append(aero.BodyDrag(params, air_density_kgpm3=ph.air_density_kgpm3))
+        if ph.rotor_inertia:
+            comps.append(aero.RotorInertia(params))
+        return comps
+
+    w = sc.wind
+    wind = None
+    if w.kind == "constant":
+        wind = ConstantWind(w.speed_mps, w.direction)
+    elif w.kind == "gusts":
+        wind = GustWind(w.speed_mps, w.direction, period_s=w.period_s, duration_s=w.duration_s)
+
+    task = TeamTask(
+        arena, control_timestep_s=ph.control_timestep_s, reference=reference,
+        initial_state=initial, controller=None,
+        controller_factory=lambda params: make_controller(kind, gains_name, params),
+        aero=aero_factory, wind=wind, failures=[(f.drone, f.at_s) for f in sc.failures],
+    )
+    env = composer.Environment(
+        # Half a control step below the duration, so float round-off cannot add a step.
+        task, time_limit=sc.duration_s - 0.5 * ph.control_timestep_s,
+        random_state=sc.seed if seed is None else seed,
+        raise_exception_on_physics_error=True, strip_singleton_obs_buffer_dim=True,
+    )
+    return Built(sc, kind, env, task, arena, mission, offsets)
+
+
+def run(sc: Scenario, *, controller: str | None = None, gains: str | None = None,
+        seed: int | None = None, linear_transmission: bool = True) -> Result:
+    """Runs a scenario to its end (time limit or a terminal event) and returns the Result."""
+    b = build(sc, controller=controller, gains=gains, seed=seed,
+              linear_transmission=linear_transmission)
+    return execute(b, seed=sc.seed if seed is None else seed)
+
+
+def execute(b: Built, *, seed: int) -> Result:
+    """Steps a built simulation to the end."""
+    env, task = b.env, b.task
+    status, message = "completed", ""
+    ts = env.reset()
+    no_action = np.zeros(0)
+    wall0 = time.perf_counter()
+    try:
+        while not ts.last():
+            ts = env.step(no_action)
+        status, message = task.status, task.message
+    except (control.PhysicsError, DivergenceError) as e:
+        status, message = "diverged", _divergence_message(env, task, e)
+    wall = time.perf_counter() - wall0
+    physics = env.physics
+    steps = int(round(physics.data.time / physics.model.opt.timestep))
+    result = Result(
+        scenario=b.scenario.name, controller=b.controller_name, seed=seed, status=status,
+        message=message, trajectory=task.log.freeze(), events=tuple(task.events),
+        obstacles=b.scenario.obstacles,
+        roles=tuple("leader" if i == b.scenario.team.leader else "follower"
+                    for i in range(b.scenario.team.size)),
+        physics_steps=steps, physics_timestep_s=float(physics.model.opt.timestep),
+        control_timestep_s=float(task.control_timestep), wall_time_s=wall,
+        counters={"rotor_speed_saturations": task.rotors.speed_saturations,
+                  "rotor_thrust_saturations": task.rotors.thrust_saturations,
+                  "mixer_saturations": task.mixer.saturations},
+    )
+    from mjquad import metrics
+
+    return metrics.attach(result, b)
+
+
+def _divergence_message(env, task: TeamTask, err: Exception) -> str:
+    """Names the drones whose state blew up, if any can be identified."""
+    if isinstance(err, DivergenceError):
+        return str(err)
+    try:
+        s = task.view.state(env.physics)
+        speed = np.linalg.norm(s.v_W, axis=1)
+        bad = np.flatnonzero(~np.isfinite(speed) | (speed > 1e3))
+        who = f" (drone(s) {bad.tolist()})" if bad.size else ""
+    except Exception:  # the state itself may be unreadable
+        who = ""
+    return f"t={env.physics.data.time:.3f} s: MuJoCo reported an invalid state{who}: " + \
+        str(err).splitlines()[0]

@@ -1,0 +1,156 @@
+"""Thrust–RPM polynomial of one rotor: fit from measured data, evaluate, invert.
+
+The model is ``T(w) = c2 * w**2 + c3 * w**3`` with ``w`` the rotor speed [RPM] and ``T`` the
+static thrust [N]. It is fitted to the seed paper's Table 2 by least squares with the coefficients
+constrained to be non-negative. That choice is physical down to zero speed: ``T(0) = 0``,
+``dT/dw(0) = 0`` (momentum theory's quadratic law at low speed) and ``T`` is non-negative and
+strictly increasing for ``w > 0``, so it can be inverted uniquely. The unconstrained quadratic
+``a w^2 + b w + c`` fits Table 2 slightly better (RMS 0.15 N against 0.17 N) but gives
+``T(0) = 0.05 N`` and goes negative; the through-origin ``a w^2 + b w`` is negative below 733 RPM.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import nnls
+
+#: Powers of the rotor speed in the polynomial.
+POWERS: tuple[int, ...] = (2, 3)
+
+
+@dataclass(frozen=True)
+class ThrustTable:
+    """Measured thrust of one rotor.
+
+    Attributes:
+        speed_rpm: Rotor speeds, shape (K,), RPM, strictly increasing.
+        thrust_n: Measured thrust at each speed, shape (K,), N.
+        source: Where the numbers come from (file path).
+    """
+
+    speed_rpm: np.ndarray
+    thrust_n: np.ndarray
+    source: str
+
+
+@dataclass(frozen=True)
+class ThrustFit:
+    """Result of fitting the thrust polynomial.
+
+    Attributes:
+        coefficients: ``(c0, c1, c2, c3)`` in N / RPM**k; c0 = c1 = 0 by construction.
+        rms_residual_n: Root-mean-square residual over the table, N.
+        max_residual_n: Largest absolute residual over the table, N.
+    """
+
+    coefficients: tuple[float, float, float, float]
+    rms_residual_n: float
+    max_residual_n: float
+
+
+def load_table(path: str | Path) -> ThrustTable:
+    """Reads a ``rpm,thrust_n`` CSV (``#`` comment lines allowed).
+
+    Raises:
+        ValueError: on a missing column, a non-numeric value or non-increasing speeds, naming the
+            file, line and value.
+    """
+    path = Path(path)
+    rows = [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
+    reader = csv.DictReader(rows)
+    if reader.fieldnames is None or {"rpm", "thrust_n"} - set(reader.fieldnames):
+        raise ValueError(f"{path}: header must name columns 'rpm,thrust_n', "
+                         f"got {reader.fieldnames}")
+    speed, thrust = [], []
+    for lineno, row in enumerate(reader, start=2):
+        try:
+            speed.append(float(row["rpm"]))
+            thrust.append(float(row["thrust_n"]))
+        except (TypeError, ValueError):
+            raise ValueError(f"{path}: data row {lineno}: not a number: {row!r}") from None
+    speed_rpm, thrust_n = np.asarray(speed), np.asarray(thrust)
+    if speed_rpm.size < len(POWERS) or np.any(np.diff(speed_rpm) <= 0):
+        raise ValueError(f"{path}: need >= {len(POWERS)} rows with strictly increasing rpm")
+    return ThrustTable(speed_rpm, thrust_n, str(path))
+
+
+def fit(table: ThrustTable) -> ThrustFit:
+    """Non-negative least squares fit of ``c2 w^2 + c3 w^3`` to the table."""
+    scale = 1e3  # columns in (w / 1000 RPM)**k keep the problem well conditioned
+    basis = np.stack([(table.speed_rpm / scale) ** k for k in POWERS], axis=1)
+    scaled, _ = nnls(basis, table.thrust_n)
+    coeffs = [0.0, 0.0, 0.0, 0.0]
+    for k, c in zip(POWERS, scaled, strict=True):
+        coeffs[k] = float(c / scale**k)
+    residual = evaluate(np.asarray(coeffs), table.speed_rpm) - table.thrust_n
+    return ThrustFit(
+        coefficients=tuple(coeffs),  # type: ignore[arg-type]
+        rms_residual_n=float(np.sqrt(np.mean(residual**2))),
+        max_residual_n=float(np.max(np.abs(residual))),
+    )
+
+
+def evaluate(coefficients: np.ndarray, speed_rpm: np.ndarray) -> np.ndarray:
+    """Thrust [N] at rotor speed ``speed_rpm`` [RPM], any shape (Horner's rule)."""
+    c0, c1, c2, c3 = coefficients
+    w = np.asarray(speed_rpm, dtype=float)
+    if c0 == 0.0 and c1 == 0.0:
+        return w * w * (c3 * w + c2)
+    return ((c3 * w + c2) * w + c1) * w + c0
+
+
+def slope(coefficients: np.ndarray, speed_rpm: np.ndarray) -> np.ndarray:
+    """dT/dw [N/RPM] at ``speed_rpm``."""
+    _, c1, c2, c3 = coefficients
+    w = np.asarray(speed_rpm, dtype=float)
+    return (3.0 * c3 * w + 2.0 * c2) * w + c1
+
+
+def invert(coefficients: np.ndarray, thrust_n: np.ndarray, *, iterations: int = 6) -> np.ndarray:
+    """Rotor speed [RPM] that gives ``thrust_n`` [N] (non-negative), vectorised.
+
+    Newton's method started from the quadratic term's exact inverse; the polynomial is convex and
+    increasing for w > 0, so the iteration converges monotonically. Six iterations reach machine
+    precision over the measured range (checked in the tests). :class:`Inverse` is the fast
+    table-based equivalent used inside the control loop.
+
+    Args:
+        coefficients: ``(c0, c1, c2, c3)`` with c0 = c1 = 0 and c2 > 0, c3 >= 0.
+        thrust_n: Desired thrust, any shape, N; negative values are treated as 0.
+        iterations: Newton iterations.
+    """
+    c2 = coefficients[2]
+    t = np.maximum(np.asarray(thrust_n, dtype=float), 0.0)
+    w = np.sqrt(t / c2)  # upper bound: c3 >= 0 makes the true root smaller
+    for _ in range(iterations):
+        d = slope(coefficients, w)
+        w = np.where(d > 0.0, w - (evaluate(coefficients, w) - t) / np.where(d > 0, d, 1.0), 0.0)
+    return np.maximum(w, 0.0)
+
+
+class Inverse:
+    """Fast inverse of the polynomial on ``[0, w_max]``: a lookup table plus one Newton step.
+
+    Linear interpolation in a 2049-point table of the increasing polynomial is accurate to about
+    0.3 RPM near zero speed and far better above; two Newton steps from there reach 1e-6 RPM
+    everywhere (quadratic convergence). Thrusts above T(w_max) map to w_max.
+    """
+
+    def __init__(self, coefficients: np.ndarray, w_max_rpm: float, points: int = 2049) -> None:
+        self.c = np.asarray(coefficients, dtype=float)
+        w = np.linspace(0.0, w_max_rpm, points)
+        self.t_grid = evaluate(self.c, w)
+        self.w_grid = w
+        self.w_max = float(w_max_rpm)
+
+    def __call__(self, thrust_n: np.ndarray) -> np.ndarray:
+        t = np.asarray(thrust_n, dtype=float)
+        w = np.interp(t, self.t_grid, self.w_grid)
+        for _ in range(2):
+            d = slope(self.c, w)
+            w -= np.divide(evaluate(self.c, w) - t, d, out=np.zeros_like(w), where=d > 0)
+        return np.clip(w, 0.0, self.w_max)

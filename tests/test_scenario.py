@@ -1,0 +1,73 @@
+"""Scenario files: every built-in one parses; every bad-input class gives one clear line."""
+
+from pathlib import Path
+
+import pytest
+
+from mjquad import scenario
+from mjquad.resources import scenario_dir
+
+BUILT_IN = sorted(p.stem for p in scenario_dir().glob("*.toml"))
+
+
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_built_in_scenarios_parse(name):
+    sc = scenario.load(name)
+    assert sc.name == name
+    assert sc.duration_s > 0
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    return p
+
+
+BAD = [
+    ('name = "x"\nbogus = 1\n', "bogus = 1: unknown key"),
+    ('[physics]\ntimestep = 0.001\n', "physics.timestep = 0.001: unknown key"),
+    ('[physics]\ntimestep_s = "fast"\n', "physics.timestep_s = 'fast': must be a number > 0"),
+    ('[physics]\ntimestep_s = -0.001\n', "physics.timestep_s = -0.001: must be a number > 0"),
+    ('[physics]\ntimestep_s = 0.002\ncontrol_timestep_s = 0.005\n',
+     "physics.control_timestep_s = 0.005: must be an integer multiple"),
+    ('[team]\nsize = 0\n', "team.size = 0: must be an integer >= 1"),
+    ('[team]\nsize = 2.5\n', "team.size = 2.5: must be an integer >= 1"),
+    ('[team]\nsize = 2\nleader = 2\n', "team.leader = 2: must be < team.size = 2"),
+    ('[controller]\ntype = "lqr"\n', "controller.type = 'lqr': must be one of pid, backstepping"),
+    ('[mission]\nstart_m = [1, 2, 3]\n', "mission.start_m = [1, 2, 3]: must be a list of 2"),
+    ('[mission]\naltitude_m = true\n', "mission.altitude_m = true: must be a number > 0"),
+    ('[[obstacles]]\nshape = "cone"\ncenter_m = [0, 0, 1]\nsize_m = [1, 2]\n',
+     "obstacles[0].shape = 'cone': must be one of box, cylinder"),
+    ('[[obstacles]]\nshape = "box"\ncenter_m = [0, 0, 1]\nsize_m = [1, 2]\n',
+     "obstacles[0].size_m = [1, 2]: a box needs 3 sizes"),
+    ('[[obstacles]]\nshape = "box"\ncenter_m = [0, 0, 1]\n',
+     "obstacles[0] = {shape = 'box', center_m = [0, 0, 1]}: missing key(s) size_m"),
+    ('[wind]\nkind = "gusts"\nspeed_mps = 5\nperiod_s = 1\nduration_s = 2\n',
+     "wind.duration_s = 2.0: must not exceed wind.period_s = 1.0"),
+    ('[wind]\ndirection = [0, 0]\n', "wind.direction = [0, 0]: must not be the zero vector"),
+    ('duration_s = 10\n[[failures]]\ndrone = 3\nat_s = 1\n',
+     "failures[0].drone = 3: must be < team.size = 1"),
+    ('physics = 3\n', "physics = 3: must be a table"),
+    ('[physics\n', "invalid TOML"),
+]
+
+
+@pytest.mark.parametrize("text,message", BAD)
+def test_bad_input_names_file_key_and_value(tmp_path, text, message):
+    path = _write(tmp_path, text)
+    with pytest.raises(scenario.ScenarioError) as err:
+        scenario.load(path)
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert msg.startswith(str(path))
+    assert message in msg
+
+
+def test_unknown_scenario_name_lists_the_built_ins():
+    with pytest.raises(scenario.ScenarioError, match="unknown scenario 'nope'.*hover"):
+        scenario.load("nope")
+
+
+def test_missing_file():
+    with pytest.raises(scenario.ScenarioError, match="no such file"):
+        scenario.load("/nonexistent/x.toml")

@@ -1,0 +1,71 @@
+"""End-to-end runs: hover flies and settles, determinism, every scenario runs, metrics contract."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mjquad import scenario, sim
+from mjquad.resources import scenario_dir
+
+BUILT_IN = sorted(p.stem for p in scenario_dir().glob("*.toml"))
+
+
+@pytest.fixture(scope="module")
+def hover():
+    return sim.run(scenario.load("hover"))
+
+
+def test_hover_takes_off_and_holds_the_altitude(hover):
+    assert hover.status == "completed"
+    alt = hover.metrics["drones"][0]["altitude"]
+    z = hover.trajectory.p_W[:, 0, 2]
+    # Default gains place the closed-loop poles at >= 0.18 1/s (slowest, the integrator), so the
+    # 2 % band (0.1 m) is reached within the 20 s run and the final error is well inside it.
+    assert alt["settling_time_s"] is not None and alt["settling_time_s"] < 15.0
+    assert abs(z[-1] - 5.0) < 0.05
+    assert alt["overshoot_pct"] < 15.0
+    assert hover.metrics["team"]["mission_complete"] is True
+    # Horizontal drift of a symmetric vehicle in still air stays at round-off level.
+    assert np.abs(hover.trajectory.p_W[:, 0, :2]).max() < 1e-6
+
+
+def test_hover_raises_no_mujoco_warnings():
+    built = sim.build(dataclasses.replace(scenario.load("hover"), duration_s=3.0))
+    sim.execute(built, seed=0)
+    assert np.all(built.env.physics.data.warning.number == 0)
+
+
+def test_same_scenario_and_seed_give_the_same_numbers():
+    sc = dataclasses.replace(scenario.load("hover"), duration_s=2.0)
+    a, b = sim.run(sc), sim.run(sc)
+    np.testing.assert_array_equal(a.trajectory.p_W, b.trajectory.p_W)
+    np.testing.assert_array_equal(a.trajectory.rotor_speed_rpm, b.trajectory.rotor_speed_rpm)
+
+
+@pytest.mark.parametrize("name", BUILT_IN)
+def test_every_scenario_runs(name):
+    sc = scenario.load(name)
+    sc = dataclasses.replace(sc, duration_s=min(sc.duration_s, 3.0))
+    result = sim.run(sc)
+    assert result.status in ("completed", "collision", "crashed", "diverged", "blocked")
+    assert result.trajectory.p_W.shape[1] == sc.team.size
+    assert len(result.trajectory.t_s) == round(sc.duration_s / sc.physics.control_timestep_s)
+
+
+def test_metrics_json_has_the_contract_fields(hover):
+    m = hover.metrics
+    for key in ("scenario", "controller", "seed", "status", "sim_time_s", "wall_time_s",
+                "real_time_factor", "physics_steps", "n_drones", "team", "drones"):
+        assert key in m
+    for key in ("min_separation_m", "min_obstacle_clearance_m", "collisions",
+                "formation_error_rms_m", "formation_error_max_m", "mission_complete"):
+        assert key in m["team"]
+    d = m["drones"][0]
+    for key in ("id", "role", "failed", "tracking_error_rms_m", "max_deviation_m", "altitude"):
+        assert key in d
+    for key in ("rise_time_s", "overshoot_pct", "settling_time_s", "steady_state_error_m",
+                "noise_std_m"):
+        assert key in d["altitude"]
+    assert m["sim_time_s"] == pytest.approx(20.0, abs=1e-9)
+    assert m["physics_steps"] == 10000

@@ -1,0 +1,52 @@
+"""Small builders shared by the physics tests."""
+
+from __future__ import annotations
+
+import numpy as np
+from dm_control import composer
+
+from mjquad import aero
+from mjquad.arena import TeamArena
+from mjquad.control.base import Reference
+from mjquad.task import TeamTask
+from mjquad.team import TeamState, quat_from_euler_zyx
+
+
+def air_state(p_W, rpy=None, v_W=None, w_B=None) -> TeamState:
+    """Team state from (N, 3) positions and optional attitudes / velocities."""
+    p = np.atleast_2d(np.asarray(p_W, dtype=float))
+    n = p.shape[0]
+    rpy = np.zeros((n, 3)) if rpy is None else np.atleast_2d(rpy)
+    return TeamState(
+        p_W=p, q_WB=quat_from_euler_zyx(rpy),
+        v_W=np.zeros((n, 3)) if v_W is None else np.atleast_2d(np.asarray(v_W, float)),
+        w_B=np.zeros((n, 3)) if w_B is None else np.atleast_2d(np.asarray(w_B, float)),
+    )
+
+
+def make_env(state: TeamState, *, dt: float = 0.002, control_dt: float = 0.01,
+             effects: tuple[str, ...] = (), linear: bool = True, controller=None,
+             reference=None, wind=None, air_density: float = 1.293, duration: float = 100.0,
+             rotor_rpm: float | str = 0.0):
+    """A composer Environment flying ``state`` with rotor-speed actions or a controller."""
+    n = state.p_W.shape[0]
+    arena = TeamArena(n_drones=n, physics_timestep_s=dt, linear_transmission=linear)
+
+    def comps(params):
+        out = []
+        if "ground_effect" in effects:
+            out.append(aero.GroundEffect(params))
+        if "body_drag" in effects:
+            out.append(aero.BodyDrag(params, air_density_kgpm3=air_density))
+        if "rotor_inertia" in effects:
+            out.append(aero.RotorInertia(params))
+        return out
+
+    hold = reference or (lambda t, s: Reference.hold(state.p_W))
+    task = TeamTask(arena, control_timestep_s=control_dt, reference=hold,
+                    initial_state=state, controller=controller, aero=comps, wind=wind,
+                    initial_rotor_rpm=rotor_rpm)
+    env = composer.Environment(task, time_limit=duration, random_state=0,
+                               raise_exception_on_physics_error=True)
+    env.reset()
+    return env, task
