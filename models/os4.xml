@@ -70,7 +70,7 @@
       <geom name="hub4_visual" class="visual" type="cylinder" size="0.018 0.03" pos="0 -0.23 0.03" material="hub"/>
 
       <!-- Collision: one cylinder enveloping arms, rotor discs and skids (radius l + R = 0.38 m,
-           from the skid feet at z = -0.05 m to the top of the rotor discs at z = 0.068 m). One
+           from the skid feet at z = -0.05 m to z = 0.068 m, 6 mm above the rotor discs). One
            geom per vehicle keeps the broad phase cheap for large teams; it is also the
            conservative hull that separation and clearance are measured against. -->
       <geom name="hull_collision" class="collision" type="cylinder" size="0.38 0.059" pos="0 0 0.009"/>

@@ -184,3 +184,23 @@ def test_team_step_equals_each_drone_stepped_alone():
         np.testing.assert_allclose(team.p_W[i], alone.p_W[0], rtol=0, atol=1e-12)
         np.testing.assert_allclose(team.q_WB[i], alone.q_WB[0], rtol=0, atol=1e-12)
         np.testing.assert_allclose(team.v_W[i], alone.v_W[0], rtol=0, atol=1e-12)
+
+
+def test_closed_loop_converges_at_first_order_in_dt():
+    """Semi-implicit Euler is first order: halving dt halves the trajectory error."""
+    import dataclasses
+
+    from mjquad import scenario, sim
+
+    base = scenario.load("hover")
+    z = {}
+    for dt in (0.005, 0.0025, 0.00125):
+        sc = dataclasses.replace(base, duration_s=4.0,
+                                 physics=dataclasses.replace(base.physics, timestep_s=dt))
+        z[dt] = sim.run(sc).trajectory.p_W[:, 0, 2]
+    e1 = np.abs(z[0.005] - z[0.00125]).max()
+    e2 = np.abs(z[0.0025] - z[0.00125]).max()
+    # Richardson: e(dt) = C dt  =>  e(4h)/e(2h) = (4h - h)/(2h - h) = 3 against the finest run.
+    assert e1 / e2 == pytest.approx(3.0, rel=0.15)
+    # And the default 5 ms step stays within 1 cm of the converged climb to 5 m.
+    assert e1 * 4 / 3 < 0.01

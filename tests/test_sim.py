@@ -68,4 +68,4 @@ def test_metrics_json_has_the_contract_fields(hover):
                 "noise_std_m"):
         assert key in d["altitude"]
     assert m["sim_time_s"] == pytest.approx(20.0, abs=1e-9)
-    assert m["physics_steps"] == 10000
+    assert m["physics_steps"] == round(20.0 / 0.005)

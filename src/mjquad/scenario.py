@@ -27,7 +27,7 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class Physics:
-    timestep_s: float = 0.002
+    timestep_s: float = 0.005
     control_timestep_s: float = 0.01
     integrator: str = "Euler"
     air_density_kgpm3: float = 1.293

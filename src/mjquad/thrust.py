@@ -6,7 +6,8 @@ constrained to be non-negative. That choice is physical down to zero speed: ``T(
 ``dT/dw(0) = 0`` (momentum theory's quadratic law at low speed) and ``T`` is non-negative and
 strictly increasing for ``w > 0``, so it can be inverted uniquely. The unconstrained quadratic
 ``a w^2 + b w + c`` fits Table 2 slightly better (RMS 0.15 N against 0.17 N) but gives
-``T(0) = 0.05 N`` and goes negative; the through-origin ``a w^2 + b w`` is negative below 733 RPM.
+``T(0) = 0.05 N`` and is not monotone (it dips to 0.008 N at 408 RPM); the through-origin
+``a w^2 + b w`` is negative below 733 RPM.
 """
 
 from __future__ import annotations
@@ -135,22 +136,23 @@ def invert(coefficients: np.ndarray, thrust_n: np.ndarray, *, iterations: int = 
 class Inverse:
     """Fast inverse of the polynomial on ``[0, w_max]``: a lookup table plus one Newton step.
 
-    Linear interpolation in a 2049-point table of the increasing polynomial is accurate to about
-    0.3 RPM near zero speed and far better above; two Newton steps from there reach 1e-6 RPM
-    everywhere (quadratic convergence). Thrusts above T(w_max) map to w_max.
+    Linear interpolation in a 2049-point table of speed against sqrt(thrust) is accurate to
+    about 1e-3 RPM; one Newton step from there reaches 1e-6 RPM (quadratic convergence, checked
+    in the tests). Thrusts above T(w_max) map to w_max.
     """
 
     def __init__(self, coefficients: np.ndarray, w_max_rpm: float, points: int = 2049) -> None:
         self.c = np.asarray(coefficients, dtype=float)
         w = np.linspace(0.0, w_max_rpm, points)
-        self.t_grid = evaluate(self.c, w)
+        # Tabulated against sqrt(T): w(sqrt T) is nearly linear (exactly so for a pure
+        # quadratic), so linear interpolation is accurate from zero speed up.
+        self.s_grid = np.sqrt(evaluate(self.c, w))
         self.w_grid = w
         self.w_max = float(w_max_rpm)
 
     def __call__(self, thrust_n: np.ndarray) -> np.ndarray:
-        t = np.asarray(thrust_n, dtype=float)
-        w = np.interp(t, self.t_grid, self.w_grid)
-        for _ in range(2):
-            d = slope(self.c, w)
-            w -= np.divide(evaluate(self.c, w) - t, d, out=np.zeros_like(w), where=d > 0)
-        return np.clip(w, 0.0, self.w_max)
+        t = np.maximum(thrust_n, 0.0)
+        w = np.interp(np.sqrt(t), self.s_grid, self.w_grid)
+        d = slope(self.c, w)
+        w -= np.divide(evaluate(self.c, w) - t, d, out=np.zeros_like(w), where=d > 0)
+        return np.minimum(w, self.w_max)

@@ -87,15 +87,19 @@ def desired_attitude(
         (f_z (N,) vertical force in N, phi_d (N,), theta_d (N,) in rad).
     """
     m, g = params.mass_kg, params.gravity_mps2
-    f = m * (a_W + np.array([0.0, 0.0, g]))
-    f[:, 2] = np.maximum(f[:, 2], 0.1 * m * g)  # never ask for downward thrust
-    u1 = np.linalg.norm(f, axis=1)
+    f = m * a_W
+    f[:, 2] = np.maximum(f[:, 2] + m * g, 0.1 * m * g)  # never ask for downward thrust
+    u1 = np.sqrt(np.einsum("ni,ni->n", f, f))
     ux, uy = f[:, 0] / u1, f[:, 1] / u1
     s, c = np.sin(yaw_rad), np.cos(yaw_rad)
-    phi = np.arcsin(np.clip(ux * s - uy * c, -1.0, 1.0))
-    theta = np.arcsin(np.clip((ux * c + uy * s) / np.cos(phi), -1.0, 1.0))
-    lim = max_tilt_rad
-    return f[:, 2], np.clip(phi, -lim, lim), np.clip(theta, -lim, lim)
+    phi = np.arcsin(clip(ux * s - uy * c, 1.0))
+    theta = np.arcsin(clip((ux * c + uy * s) / np.cos(phi), 1.0))
+    return f[:, 2], clip(phi, max_tilt_rad), clip(theta, max_tilt_rad)
+
+
+def clip(x: np.ndarray, limit: float) -> np.ndarray:
+    """x limited to [-limit, limit] (two ufunc calls; np.clip's wrapper costs more)."""
+    return np.minimum(np.maximum(x, -limit), limit)
 
 
 def collective_thrust(f_z: np.ndarray, rpy_rad: np.ndarray, *, min_cos: float = 0.5) -> np.ndarray:

@@ -12,7 +12,7 @@ U* is in the seed's units (force for roll and pitch); the moments are U2 = l U*_
 U4 = U*_4. Altitude (SEED eq 71-72, z up): U1 = m (g + r_z) / (c(phi) c(theta)),
 r_z = kp (z_d - z) + kd (z_d_dot - z_dot) + ki int(z_d - z) + z_d_ddot. Position: the same PID on
 x and y gives a desired acceleration, turned into (phi_d, theta_d) by the exact inversion of
-model.md 4.2. Integrators are clamped (anti-windup) and frozen while the mixer saturates.
+model.md 4.2. The error integrals are clamped to their limits (anti-windup).
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from mjquad.control.base import (
 from mjquad.vehicle import VehicleParams
 
 READINGS = ("eq64", "rate")
+_FIRST, _SECOND = np.array([1, 0, 0]), np.array([2, 2, 1])
 
 
 @dataclass(frozen=True)
@@ -87,31 +88,32 @@ class PIDController:
         self.gains = gains
         Ixx, Iyy, Izz = params.inertia_kgm2
         l = params.arm_length_m
+        # The seed's b (l inside for roll and pitch) and a coefficients (model.md section 3).
         self.b = np.array([l / Ixx, l / Iyy, 1.0 / Izz])
         self.a = np.array([(Iyy - Izz) / Ixx, (Izz - Ixx) / Iyy, (Ixx - Iyy) / Izz])
-        self.moment_scale = np.array([l, l, 1.0])
-        self.K = np.asarray(gains.K, float)
-        self.W = np.asarray(gains.W, float)
+        scale = np.array([l, l, 1.0])  # seed units -> moments in N m
+        K = np.asarray(gains.K, float)
+        # U = c_rate x_dot + c_coupling (x_dot_j x_dot_k) + c_angle (x_d - x), per axis.
+        self.c_rate = scale * (K / self.b if gains.reading == "eq64" else K)
+        self.c_coupling = -scale * self.a / self.b
+        self.c_angle = scale * np.asarray(gains.W, float)
+        self.kp = np.array([gains.xy_kp, gains.xy_kp, gains.z_kp])
+        self.kd = np.array([gains.xy_kd, gains.xy_kd, gains.z_kd])
+        self.ki = np.array([gains.xy_ki, gains.xy_ki, gains.z_ki])
+        self.int_limit = np.array([gains.xy_int_limit_m_s, gains.xy_int_limit_m_s,
+                                   gains.z_int_limit_m_s])
         self.reset(0)
 
     def reset(self, n_drones: int) -> None:
-        self.int_z = np.zeros(n_drones)
-        self.int_xy = np.zeros((n_drones, 2))
+        self.integral = np.zeros((n_drones, 3))  # int (p_ref - p) dt per axis, m s
 
-    def compute(self, meas: Measurement, ref: Reference, dt_s: float,
-                saturated: np.ndarray | None = None) -> np.ndarray:
+    def compute(self, meas: Measurement, ref: Reference, dt_s: float) -> np.ndarray:
         g = self.gains
         e_p = ref.p_W - meas.p_W
         e_v = ref.v_W - meas.v_W
-        hold = np.zeros(e_p.shape[0], bool) if saturated is None else saturated
-        live = ~hold
-        self.int_z[live] = np.clip(self.int_z[live] + e_p[live, 2] * dt_s,
-                                   -g.z_int_limit_m_s, g.z_int_limit_m_s)
-        self.int_xy[live] = np.clip(self.int_xy[live] + e_p[live, :2] * dt_s,
-                                    -g.xy_int_limit_m_s, g.xy_int_limit_m_s)
-        a = ref.a_W.copy()
-        a[:, :2] += g.xy_kp * e_p[:, :2] + g.xy_kd * e_v[:, :2] + g.xy_ki * self.int_xy
-        a[:, 2] += g.z_kp * e_p[:, 2] + g.z_kd * e_v[:, 2] + g.z_ki * self.int_z
+        self.integral += e_p * dt_s
+        np.clip(self.integral, -self.int_limit, self.int_limit, out=self.integral)
+        a = ref.a_W + self.kp * e_p + self.kd * e_v + self.ki * self.integral
         f_z, phi_d, theta_d = desired_attitude(a, ref.yaw_rad, self.params,
                                                max_tilt_rad=g.max_tilt_rad)
         u = np.empty((e_p.shape[0], 4))
@@ -122,12 +124,7 @@ class PIDController:
     def attitude(self, meas: Measurement, rpy_d: np.ndarray) -> np.ndarray:
         """FL-PD attitude law, (N, 3) desired angles -> (N, 3) moments U2..U4 [N m]."""
         x_dot = meas.rpy_rate_radps
-        err = wrap_angle(rpy_d - meas.rpy_rad)
         # Coupling products x4 x6, x2 x6, x2 x4 (pitch*yaw, roll*yaw, roll*pitch rates).
-        coupling = np.stack([x_dot[:, 1] * x_dot[:, 2], x_dot[:, 0] * x_dot[:, 2],
-                             x_dot[:, 0] * x_dot[:, 1]], axis=1)
-        if self.gains.reading == "eq64":
-            u_star = (self.K * x_dot - self.a * coupling) / self.b + self.W * err
-        else:
-            u_star = self.K * x_dot - self.a * coupling / self.b + self.W * err
-        return u_star * self.moment_scale
+        coupling = x_dot[:, _FIRST] * x_dot[:, _SECOND]
+        return (self.c_rate * x_dot + self.c_coupling * coupling
+                + self.c_angle * wrap_angle(rpy_d - meas.rpy_rad))
