@@ -27,10 +27,11 @@ def air_state(p_W, rpy=None, v_W=None, w_B=None) -> TeamState:
 def make_env(state: TeamState, *, dt: float = 0.002, control_dt: float = 0.01,
              effects: tuple[str, ...] = (), linear: bool = True, controller=None,
              reference=None, wind=None, air_density: float = 1.293, duration: float = 100.0,
-             rotor_rpm: float | str = 0.0):
+             rotor_rpm: float | str = 0.0, model_path=None):
     """A composer Environment flying ``state`` with rotor-speed actions or a controller."""
     n = state.p_W.shape[0]
-    arena = TeamArena(n_drones=n, physics_timestep_s=dt, linear_transmission=linear)
+    arena = TeamArena(n_drones=n, physics_timestep_s=dt, linear_transmission=linear,
+                      model_path=model_path)
 
     def comps(params):
         out = []
@@ -50,3 +51,39 @@ def make_env(state: TeamState, *, dt: float = 0.002, control_dt: float = 0.01,
                                raise_exception_on_physics_error=True)
     env.reset()
     return env, task
+
+
+def fast_rotor_model(tmp_path, tau_s: float = 1e-4):
+    """A copy of os4.xml whose rotors respond in ``tau_s`` (the 'simplified model' of eq 66)."""
+    from mjquad.resources import os4_model_path
+
+    text = os4_model_path().read_text()
+    text = text.replace('name="motor_time_constant_s" data="0.178"',
+                        f'name="motor_time_constant_s" data="{tau_s}"')
+    path = tmp_path / "os4_fast_rotors.xml"
+    path.write_text(text)
+    return path
+
+
+class AttitudeOnly:
+    """Wraps a controller: holds U1 = m g / (c phi c theta) and tracks fixed desired angles."""
+
+    name = "attitude-only"
+
+    def __init__(self, inner, rpy_d) -> None:
+        self.inner = inner
+        self.rpy_d = np.atleast_2d(np.asarray(rpy_d, dtype=float))
+
+    def reset(self, n: int) -> None:
+        self.inner.reset(n)
+
+    def compute(self, meas, ref, dt_s):
+        p = self.inner.params
+        c = np.cos(meas.rpy_rad[:, 0]) * np.cos(meas.rpy_rad[:, 1])
+        u = np.empty((meas.p_W.shape[0], 4))
+        u[:, 0] = p.mass_kg * p.gravity_mps2 / c
+        if hasattr(self.inner, "coupling"):
+            u[:, 1:] = self.inner.attitude(meas, self.rpy_d, dt_s)
+        else:
+            u[:, 1:] = self.inner.attitude(meas, self.rpy_d)
+        return u

@@ -31,6 +31,7 @@ class TeamArena(composer.Arena):
         integrator: str = "Euler",
         linear_transmission: bool = True,
         visual_geoms: bool = False,
+        model_path=None,
         floor_size_m: float = 500.0,
         name: str = "team_arena",
     ) -> None:
@@ -44,6 +45,7 @@ class TeamArena(composer.Arena):
                 keeps kinematics current with mj_step2/mj_step1, which RK4 does not support).
             linear_transmission: See :mod:`mjquad.vehicle`.
             visual_geoms: Keep the vehicles' visual-only geoms (for MuJoCo rendering).
+            model_path: Vehicle MJCF; defaults to the shipped `os4.xml`.
             floor_size_m: Half-extent of the floor plane, m.
             name: Model name.
 
@@ -80,7 +82,7 @@ class TeamArena(composer.Arena):
         ]
         self._drones = [
             Quadrotor(name=f"drone{i}", linear_transmission=linear_transmission,
-                      visual_geoms=visual_geoms)
+                      visual_geoms=visual_geoms, model_path=model_path)
             for i in range(n_drones)
         ]
         # Default pose (qpos0): a grid 2 m apart, 1 m up, so nothing overlaps before the task

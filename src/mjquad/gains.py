@@ -8,6 +8,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from mjquad.control.backstepping import BacksteppingGains
 from mjquad.control.pid import PIDGains
 from mjquad.resources import resource
 
@@ -16,7 +17,7 @@ class GainsError(ValueError):
     """A gain file is unreadable or invalid; the message names file, key and value."""
 
 
-_TYPES = {"pid": PIDGains}
+_TYPES = {"pid": PIDGains, "backstepping": BacksteppingGains}
 
 
 def resolve(controller: str, name_or_path: str | Path) -> Path:
@@ -67,9 +68,9 @@ def from_dict(controller: str, raw: dict[str, Any], *, source: str = "<memory>")
     kwargs = {}
     for key, value in table.items():
         if isinstance(value, list):
-            if len(value) != 3 or not all(_is_num(v) for v in value):
+            if not value or not all(_is_num(v) for v in value):
                 raise GainsError(f"{source}: {controller}.{key} = {value!r}: "
-                                 "must be a list of 3 numbers")
+                                 "must be a list of numbers")
             kwargs[key] = tuple(float(v) for v in value)
         elif isinstance(value, str):
             kwargs[key] = value

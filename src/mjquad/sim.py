@@ -13,6 +13,7 @@ from dm_control.rl import control
 from mjquad import aero
 from mjquad import gains as gains_mod
 from mjquad.arena import TeamArena
+from mjquad.control.backstepping import BacksteppingController
 from mjquad.control.base import Controller, Reference
 from mjquad.control.pid import PIDController
 from mjquad.mission import Mission
@@ -83,6 +84,8 @@ def make_controller(kind: str, gains_name: str, params: VehicleParams) -> Contro
     """The named controller with the named gains."""
     if kind == "pid":
         return PIDController(params, gains_mod.load("pid", gains_name))
+    if kind == "backstepping":
+        return BacksteppingController(params, gains_mod.load("backstepping", gains_name))
     raise UnsupportedError(f"controller {kind!r} is not available in this version of mjquad")
 
 
@@ -103,10 +106,7 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     _unsupported(sc)
     kind = controller or sc.controller.type
     gains_name = gains or sc.controller.gains
-    if kind == "pid":
-        gains_mod.load("pid", gains_name)  # validate before building anything
-    elif kind != "pid":
-        make_controller(kind, gains_name, None)  # raises
+    gains_mod.load(kind, gains_name)  # validate before building anything
     arena = TeamArena(n_drones=sc.team.size, physics_timestep_s=sc.physics.timestep_s,
                       obstacles=sc.obstacles, integrator=sc.physics.integrator,
                       linear_transmission=linear_transmission)

@@ -326,3 +326,14 @@ class VehicleParams:
             rotor_radius_m=float(numeric("rotor_radius_m", 1)[0]),
             body_drag_area_m2=numeric("body_drag_area_m2", 3),
         )
+
+
+def shipped_params() -> VehicleParams:
+    """Parameters of the shipped `os4.xml`, compiled alone in a minimal arena."""
+    from dm_control import composer as _composer
+
+    arena = _composer.Arena()
+    drone = Quadrotor(name="os4")
+    drone.attach_free(arena)
+    physics = mjcf.Physics.from_mjcf_model(arena.mjcf_model)
+    return VehicleParams.from_physics(physics, drone)

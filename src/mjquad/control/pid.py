@@ -12,7 +12,8 @@ U* is in the seed's units (force for roll and pitch); the moments are U2 = l U*_
 U4 = U*_4. Altitude (SEED eq 71-72, z up): U1 = m (g + r_z) / (c(phi) c(theta)),
 r_z = kp (z_d - z) + kd (z_d_dot - z_dot) + ki int(z_d - z) + z_d_ddot. Position: the same PID on
 x and y gives a desired acceleration, turned into (phi_d, theta_d) by the exact inversion of
-model.md 4.2. The error integrals are clamped to their limits (anti-windup).
+model.md 4.2. Anti-windup: an axis integrates only while its error is inside a band, and the
+integrals are clamped to their limits.
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ class PIDGains:
         xy_kp, xy_kd, xy_ki: Horizontal position gains, same units.
         max_tilt_rad: Limit on the roll/pitch references.
         z_int_limit_m_s, xy_int_limit_m_s: Anti-windup bounds of the error integrals, m s.
+        int_band_m: Integrate an axis only while its error is within this band (THESIS
+            Algorithm 2: hold the integral during large transients such as the take-off).
     """
 
     reading: str
@@ -60,6 +63,7 @@ class PIDGains:
     max_tilt_rad: float = 0.5
     z_int_limit_m_s: float = 2.0
     xy_int_limit_m_s: float = 2.0
+    int_band_m: float = 0.5
 
     def __post_init__(self) -> None:
         if self.reading not in READINGS:
@@ -111,7 +115,7 @@ class PIDController:
         g = self.gains
         e_p = ref.p_W - meas.p_W
         e_v = ref.v_W - meas.v_W
-        self.integral += e_p * dt_s
+        self.integral += np.where(np.abs(e_p) < g.int_band_m, e_p, 0.0) * dt_s
         np.clip(self.integral, -self.int_limit, self.int_limit, out=self.integral)
         a = ref.a_W + self.kp * e_p + self.kd * e_v + self.ki * self.integral
         f_z, phi_d, theta_d = desired_attitude(a, ref.yaw_rad, self.params,

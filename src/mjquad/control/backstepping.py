@@ -1,0 +1,157 @@
+"""Backstepping control, vectorised over the team (model.md section 4).
+
+Attitude, two variants (``variant`` in the gain file):
+
+* ``bouabdallah`` (THESIS eq 4.28-4.38, model.md 4.1): per axis, z1 = x_d - x,
+  z2 = x_dot - alpha1 z1 (x_d_dot = 0, as in the thesis), and
+  U = I (z1 - f(x) - alpha1 (z2 + alpha1 z1) - alpha2 z2), where f collects the body-gyro
+  coupling (a1 theta_dot psi_dot, ...) and the rotor gyroscopic term computed from the *measured*
+  rotor speeds. Along the ideal model V = (z1^2 + z2^2)/2 has V_dot = -alpha1 z1^2 - alpha2 z2^2.
+* ``integral`` (the seed's eq 74-77, model.md 4.4): z1 = k1 e + k2 int(e), with
+  U = I (K_P e + K_I int(e) + K_D e_dot - f(x)), K_P = k1^2 + c1 k2/k1 + c1 c2 + c2 k2/k1,
+  K_I = k1 k2 + c1 c2 k2/k1, K_D = c1 + k2/k1 + c2.
+
+Altitude and x/y: the full-state extension of model.md 4.2, z7 = z_d - z, z8 = z_dot - z_d_dot -
+alpha7 z7, U1 = m (g + z7 - alpha7 (z8 + alpha7 z7) - alpha8 z8 + z_d_ddot) / (c(phi) c(theta));
+the same recursion on x and y gives the desired horizontal acceleration, turned into
+(phi_d, theta_d) by the exact inversion of model.md 4.2.
+
+Units: U2, U3, U4 are moments in N m (the arm length inside), so b = 1/I per axis. Our spins
+(rotors 1 and 3 counter-clockwise) give the rotor momentum h = Jr H e_z, H = sum_i s_i Omega_i,
+and the gyroscopic torque -w x h: roll gets -Jr H q, pitch +Jr H p (the thesis's a2, a4 terms
+with its Omega_r = -H).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mjquad.aero import RPM_TO_RADPS
+from mjquad.control.base import (
+    Measurement,
+    Reference,
+    collective_thrust,
+    desired_attitude,
+    wrap_angle,
+)
+from mjquad.vehicle import VehicleParams
+
+VARIANTS = ("bouabdallah", "integral")
+
+
+@dataclass(frozen=True)
+class BacksteppingGains:
+    """Backstepping gains.
+
+    Attributes:
+        variant: Attitude law, one of :data:`VARIANTS`.
+        alpha: alpha1..alpha12 (1/s): attitude roll (1, 2), pitch (3, 4), yaw (5, 6) for the
+            ``bouabdallah`` variant; altitude (7, 8) and x, y (9-12) for both.
+        k1, k2, c1, c2: The seed's integral variant, per axis (roll, pitch, yaw); > 0.
+        max_tilt_rad: Limit on the roll/pitch references.
+        int_limit_rad_s: Anti-windup bound of the attitude error integrals, rad s.
+    """
+
+    variant: str
+    alpha: tuple[float, ...]
+    k1: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    k2: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    c1: tuple[float, float, float] = (10.0, 10.0, 2.0)
+    c2: tuple[float, float, float] = (2.0, 2.0, 2.0)
+    max_tilt_rad: float = 0.35
+    int_limit_rad_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"backstepping variant must be one of {VARIANTS}, "
+                             f"got {self.variant!r}")
+        if len(self.alpha) != 12 or any(a <= 0 for a in self.alpha):
+            raise ValueError(f"backstepping alpha must be 12 numbers > 0, got {list(self.alpha)}")
+        for name in ("k1", "k2", "c1", "c2"):
+            v = getattr(self, name)
+            if len(v) != 3 or any(x <= 0 for x in v):
+                raise ValueError(f"backstepping {name} must be 3 numbers > 0, got {list(v)}")
+        if not 0 < self.max_tilt_rad < np.pi / 2:
+            raise ValueError(f"backstepping max_tilt_rad must be in (0, pi/2), "
+                             f"got {self.max_tilt_rad!r}")
+
+    def integral_pid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K_P, K_I, K_D) per axis of the seed's integral variant (SEED eq 75)."""
+        k1, k2, c1, c2 = (np.asarray(getattr(self, n)) for n in ("k1", "k2", "c1", "c2"))
+        kp = k1**2 + c1 * k2 / k1 + c1 * c2 + c2 * k2 / k1
+        ki = k1 * k2 + c1 * c2 * k2 / k1
+        kd = c1 + k2 / k1 + c2
+        return kp, ki, kd
+
+
+class BacksteppingController:
+    """Backstepping for the whole team; row i of the output depends on row i of the inputs."""
+
+    name = "backstepping"
+
+    def __init__(self, params: VehicleParams, gains: BacksteppingGains) -> None:
+        self.params = params
+        self.gains = gains
+        I = np.asarray(params.inertia_kgm2, float)
+        Ixx, Iyy, Izz = I
+        self.inertia = I
+        self.a = np.array([(Iyy - Izz) / Ixx, (Izz - Ixx) / Iyy, (Ixx - Iyy) / Izz])
+        al = np.asarray(gains.alpha, float)
+        self.att_a, self.att_b = al[[0, 2, 4]], al[[1, 3, 5]]
+        a7, a8 = al[6], al[7]
+        a9, a10, a11, a12 = al[8:12]
+        self.pos_a = np.array([a9, a11, a7])
+        self.pos_b = np.array([a10, a12, a8])
+        self.kp_int, self.ki_int, self.kd_int = gains.integral_pid()
+        # Rotor momentum per RPM of each rotor: Jr s_i, in N m s / RPM.
+        self.h_per_rpm = params.rotor_inertia_kgm2 * RPM_TO_RADPS * params.spin
+        self.reset(0)
+
+    def reset(self, n_drones: int) -> None:
+        self.integral = np.zeros((n_drones, 3))  # attitude error integrals, rad s
+
+    def compute(self, meas: Measurement, ref: Reference, dt_s: float) -> np.ndarray:
+        # Position and altitude (model.md 4.2): z_a = p_d - p, z_b = v - v_d - alpha_a z_a.
+        za = ref.p_W - meas.p_W
+        zb = meas.v_W - ref.v_W - self.pos_a * za
+        acc = ref.a_W + za - self.pos_a * (zb + self.pos_a * za) - self.pos_b * zb
+        f_z, phi_d, theta_d = desired_attitude(acc, ref.yaw_rad, self.params,
+                                               max_tilt_rad=self.gains.max_tilt_rad)
+        u = np.empty((za.shape[0], 4))
+        u[:, 0] = collective_thrust(f_z, meas.rpy_rad)
+        rpy_d = np.stack([phi_d, theta_d, ref.yaw_rad], axis=1)
+        u[:, 1:] = self.attitude(meas, rpy_d, dt_s)
+        return u
+
+    def coupling(self, meas: Measurement) -> np.ndarray:
+        """f(x) per axis: body-gyro products and the rotor gyroscopic term, (N, 3) rad/s^2."""
+        xd = meas.rpy_rate_radps
+        H = meas.rotor_speed_rpm @ self.h_per_rpm  # Jr * sum s_i Omega_i, N m s
+        f = self.a * xd[:, [1, 0, 0]] * xd[:, [2, 2, 1]]
+        f[:, 0] -= H * xd[:, 1] / self.inertia[0]
+        f[:, 1] += H * xd[:, 0] / self.inertia[1]
+        return f
+
+    def attitude(self, meas: Measurement, rpy_d: np.ndarray, dt_s: float) -> np.ndarray:
+        """Attitude moments U2..U4 [N m] for desired angles ``rpy_d`` (N, 3)."""
+        e = wrap_angle(rpy_d - meas.rpy_rad)
+        xd = meas.rpy_rate_radps
+        f = self.coupling(meas)
+        if self.gains.variant == "bouabdallah":
+            z1 = e
+            z2 = xd - self.att_a * z1
+            v = z1 - self.att_a * (z2 + self.att_a * z1) - self.att_b * z2
+        else:
+            self.integral += e * dt_s
+            lim = self.gains.int_limit_rad_s
+            np.clip(self.integral, -lim, lim, out=self.integral)
+            v = self.kp_int * e + self.ki_int * self.integral - self.kd_int * xd
+        return self.inertia * (v - f)
+
+    def lyapunov(self, meas: Measurement, rpy_d: np.ndarray) -> np.ndarray:
+        """V = (z1^2 + z2^2) / 2 per drone and axis of the ``bouabdallah`` law, (N, 3)."""
+        z1 = wrap_angle(rpy_d - meas.rpy_rad)
+        z2 = meas.rpy_rate_radps - self.att_a * z1
+        return 0.5 * (z1**2 + z2**2)
