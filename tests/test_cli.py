@@ -83,3 +83,15 @@ def test_console_script_is_installed():
     r = subprocess.run([str(script), "scenarios"], capture_output=True, text=True,
                        env=dict(os.environ, MUJOCO_GL="disable"))
     assert r.returncode == 0 and "hover" in r.stdout
+
+
+def test_compare_writes_a_figure_and_both_metrics(tmp_path):
+    sc = tmp_path / "short.toml"
+    sc.write_text('name = "short"\nduration_s = 3.0\n[mission]\naltitude_m = 2.0\n')
+    r = run(["compare", "--scenario", str(sc)], tmp_path)
+    assert r.returncode == 0, r.stderr
+    png = tmp_path / "runs" / "compare_short.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    m = json.loads((tmp_path / "runs" / "compare_short.json").read_text())
+    assert set(m) == {"pid", "backstepping"}
+    assert "pid" in r.stdout and "backstepping" in r.stdout

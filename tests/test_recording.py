@@ -44,6 +44,8 @@ def _result() -> Result:
         thrust_n=np.ones((T, N, 4)),
         active=active,
         z_meas_m=p[:, :, 2] + 0.01 * rng.standard_normal((T, N)),
+        slot_W=p + 0.1,
+        leader=np.zeros(T, dtype=int),
     )
     return Result(
         scenario="unit",
@@ -129,9 +131,9 @@ def test_large_team_plots_first_ten_only(tmp_path: Path) -> None:
     arrays = {
         f.name: np.repeat(getattr(small, f.name)[:5, :1], 12, axis=1)
         for f in dataclasses.fields(small)
-        if f.name != "t_s"
+        if f.name not in ("t_s", "leader")
     }
-    team = dataclasses.replace(small, t_s=small.t_s[:5], **arrays)
+    team = dataclasses.replace(small, t_s=small.t_s[:5], leader=small.leader[:5], **arrays)
     out = write_rrd(dataclasses.replace(_result(), trajectory=team), tmp_path / "team.rrd")
     paths = {c.entity_path for c in RrdReader(out).stream().to_chunks()}
     assert "/world/drones/11" in paths

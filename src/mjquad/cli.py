@@ -1,4 +1,4 @@
-"""`mjquad` command line: simulate, fit-thrust, scenarios.
+"""`mjquad` command line: simulate, compare, fit-thrust, scenarios.
 
 Exit codes: 0 the run completed; 2 bad input (one line on stderr naming file, key and value);
 3 the run ended early (collision, crash, divergence, blocked); its outputs are still written.
@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+
+from mjquad.figures import MissingDependencyError
 
 EXIT_OK, EXIT_USAGE, EXIT_RUN_FAILED = 0, 2, 3
 
@@ -31,6 +33,14 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--out", type=Path, help="rerun recording path (default runs/<name>.rrd)")
     s.add_argument("--metrics", type=Path, help="metrics JSON path (default runs/<name>.json)")
     s.add_argument("--no-record", action="store_true", help="skip the rerun recording")
+    c = sub.add_parser("compare", help="run a scenario with several controllers; PNG + table")
+    c.add_argument("--scenario", required=True, help="built-in name or TOML path")
+    c.add_argument("--controllers", nargs="+", default=["pid", "backstepping"],
+                   choices=("pid", "backstepping"))
+    c.add_argument("--seed", type=int, help="override the scenario's seed")
+    c.add_argument("--png", type=Path, help="figure path (default runs/compare_<name>.png)")
+    c.add_argument("--metrics", type=Path, help="JSON with every run's metrics "
+                   "(default runs/compare_<name>.json)")
     f = sub.add_parser("fit-thrust", help="fit the thrust-RPM polynomial to Table 2")
     f.add_argument("--table", type=Path, help="CSV with columns rpm,thrust_n "
                    "(default: the seed's Table 2)")
@@ -48,11 +58,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "simulate":
             return _simulate(args)
+        if args.command == "compare":
+            return _compare(args)
         if args.command == "fit-thrust":
             return _fit_thrust(args)
         if args.command == "scenarios":
             return _scenarios()
-    except (ValueError, FileNotFoundError) as e:  # ScenarioError, GainsError are ValueErrors
+    except (ValueError, FileNotFoundError, MissingDependencyError) as e:
+        # ScenarioError, GainsError and FormationError are ValueErrors.
         print(f"mjquad: error: {str(e).splitlines()[0]}", file=sys.stderr)
         return EXIT_USAGE
     return EXIT_USAGE
@@ -114,6 +127,36 @@ def _summary(result) -> str:
     if any(sat.values()):
         lines.append("saturation " + ", ".join(f"{k} {v}" for k, v in sat.items()))
     return "\n".join(lines)
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from mjquad import figures, metrics, scenario, sim
+
+    if args.seed is not None and args.seed < 0:
+        raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
+    sc = scenario.load(args.scenario)
+    seed = sc.seed if args.seed is None else args.seed
+    png = args.png or Path("runs") / f"compare_{sc.name}.png"
+    mjson = args.metrics or Path("runs") / f"compare_{sc.name}.json"
+    results = []
+    for ctrl in args.controllers:
+        built = sim.build(sc, controller=ctrl, seed=seed)
+        results.append(sim.execute(built, seed=seed))
+    print(f"{'controller':<14}{'status':<11}{'rise s':>8}{'overshoot %':>13}{'settling s':>12}"
+          f"{'tracking RMS m':>16}")
+    for r in results:
+        d = r.metrics["drones"][0]
+        a = d["altitude"]
+        cells = [a["rise_time_s"], a["overshoot_pct"], a["settling_time_s"],
+                 d["tracking_error_rms_m"]]
+        shown = ["n/a" if v is None else f"{v:.3f}" for v in cells]
+        print(f"{r.controller:<14}{r.status:<11}{shown[0]:>8}{shown[1]:>13}{shown[2]:>12}"
+              f"{shown[3]:>16}")
+    metrics.write_json({r.controller: r.metrics for r in results}, mjson)
+    figures.step_responses(results, png)
+    print(f"wrote {mjson}")
+    print(f"wrote {png}")
+    return EXIT_OK if all(r.status == "completed" for r in results) else EXIT_RUN_FAILED
 
 
 def _fit_thrust(args: argparse.Namespace) -> int:

@@ -10,7 +10,7 @@ from mjquad.rotor import RotorBank
 from mjquad.team import TeamState
 
 _FIELDS = ("t_s", "p_W", "q_WB", "v_W", "w_B", "p_ref_W", "yaw_ref_rad", "u", "rotor_cmd_rpm",
-           "rotor_speed_rpm", "thrust_n", "active", "z_meas_m")
+           "rotor_speed_rpm", "thrust_n", "active", "z_meas_m", "slot_W", "leader")
 
 
 class TrajectoryLog:
@@ -25,8 +25,8 @@ class TrajectoryLog:
 
     def append(self, t_s: float, state: TeamState, ref: Reference, u: np.ndarray,
                rotors: RotorBank, thrust_n: np.ndarray, active: np.ndarray,
-               z_meas_m: np.ndarray) -> None:
-        """Adds one sample (arrays are copied)."""
+               z_meas_m: np.ndarray, extras: dict | None = None) -> None:
+        """Adds one sample (arrays are copied). ``extras`` may carry slot_W and leader."""
         r = self._rows
         r["t_s"].append(t_s)
         r["p_W"].append(state.p_W)
@@ -41,16 +41,20 @@ class TrajectoryLog:
         r["thrust_n"].append(thrust_n.copy())
         r["active"].append(active.copy())
         r["z_meas_m"].append(np.array(z_meas_m, dtype=float))
+        extras = extras or {}
+        r["slot_W"].append(np.array(extras.get("slot_W", ref.p_W), dtype=float))
+        r["leader"].append(int(extras.get("leader", 0)))
 
     def freeze(self) -> Trajectory:
         """The samples as a :class:`Trajectory` of stacked arrays."""
         n = self.n
-        empty = {"t_s": (0,), "yaw_ref_rad": (0, n), "active": (0, n), "z_meas_m": (0, n)}
+        empty = {"t_s": (0,), "yaw_ref_rad": (0, n), "active": (0, n), "z_meas_m": (0, n),
+                 "leader": (0,)}
         out = {}
         for k, rows in self._rows.items():
             if rows:
-                out[k] = np.asarray(rows) if k == "t_s" else np.stack(rows)
+                out[k] = np.asarray(rows) if k in ("t_s", "leader") else np.stack(rows)
             else:
-                width = 3 if k in ("p_W", "v_W", "w_B", "p_ref_W") else 4
+                width = 3 if k in ("p_W", "v_W", "w_B", "p_ref_W", "slot_W") else 4
                 out[k] = np.zeros(empty.get(k, (0, n, width)))
         return Trajectory(**out)

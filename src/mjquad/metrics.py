@@ -58,6 +58,9 @@ def compute(result: Result, built: Any) -> dict[str, Any]:
     t_end_step = mission.depart_s if mission.length_m > 0 else np.inf
     win = t < t_end_step
     track = t >= (mission.depart_s if mission.length_m > 0 else 0.0)
+    leader_at = tr.leader if len(t) else np.zeros(0, int)
+    follower = tr.active & (np.arange(n)[None, :] != leader_at[:, None]) & track[:, None]
+    form = np.linalg.norm(tr.p_W - tr.slot_W, axis=2)
     drones = []
     for i in range(n):
         z = tr.p_W[:, i, 2]
@@ -84,18 +87,16 @@ def compute(result: Result, built: Any) -> dict[str, Any]:
             "failed": bool(not tr.active[-1, i]) if len(t) else False,
             "tracking_error_rms_m": _rms(err[sel]),
             "max_deviation_m": float(err[sel].max()) if sel.any() else None,
+            "formation_error_rms_m": _rms(form[follower[:, i], i]),
+            "formation_error_max_m": (float(form[follower[:, i], i].max())
+                                      if follower[:, i].any() else None),
             "altitude": alt,
         })
     clearance = None
     if result.obstacles and len(t):
         clearance = float(min(obstacle_distance(tr.p_W, ob).min() for ob in result.obstacles))
-    followers = [i for i in range(n) if result.roles[i] != "leader"]
-    form_err = None
-    if followers and len(t):
-        e = np.linalg.norm(tr.p_W[:, followers] - tr.p_ref_W[:, followers], axis=2)
-        mask = track[:, None] & tr.active[:, followers]
-        form_err = e[mask] if mask.any() else None
-    leader = sc.team.leader
+    form_err = form[follower] if follower.any() else None
+    leader = int(leader_at[-1]) if len(t) else sc.team.leader
     complete = result.status == "completed" and len(t) > 0 and bool(
         np.linalg.norm(tr.p_W[-1, leader] - mission.points[-1]) < 2.0)
     return {

@@ -12,6 +12,10 @@ Entity layout:
     its colour turns grey while the drone is inactive (motors off).
     ``world/trails/{i}``: ``LineStrips3D`` of the path flown so far (sub-sampled).
     ``world/references/{i}``: ``Points3D`` of the position reference p_ref_W.
+    ``world/slots``: ``Points3D`` of the ideal formation slots (sub-sampled).
+    ``world/links``: ``LineStrips3D`` from the leader to each running follower (sub-sampled).
+    ``plots/separation_m``: smallest distance between two running drones.
+    ``plots/formation_error_m/{i}``: distance of each drone from its ideal slot.
     ``plots/...`` (first :data:`MAX_PLOTTED_DRONES` drones only, to keep files small):
     ``plots/position/{i}/{x,y,z}``, ``plots/reference/{i}/{x,y,z}``: ``Scalars``, m.
     ``plots/rotor_speed_rpm/{i}/{1..4}``: ``Scalars``, RPM.
@@ -37,6 +41,7 @@ TIMELINE = "sim_time"
 MAX_PLOTTED_DRONES = 10
 #: A trail has at most about this many vertices (the trajectory is sub-sampled evenly).
 MAX_TRAIL_POINTS = 100
+MAX_LINK_ROWS = 500  # time samples of the slots and links (sub-sampled beyond)
 #: Event kinds logged at WARN level; every other kind is INFO.
 WARN_KINDS = frozenset({"collision", "crash", "crashed", "diverged"})
 
@@ -103,6 +108,7 @@ def write_rrd(
         _log_scene(rec, result)
         _log_drones(rec, result)
         _log_plots(rec, result)
+        _log_formation(rec, result)
         _log_events(rec, result)
         rec.flush()
     finally:
@@ -127,6 +133,8 @@ def _blueprint() -> rrb.Blueprint:
         ),
         rrb.TimeSeriesView(origin="plots/rotor_speed_rpm", name="rotor speed [RPM]"),
         rrb.TimeSeriesView(origin="plots/altitude_measured", name="measured altitude [m]"),
+        rrb.TimeSeriesView(origin="plots/separation_m", name="min separation [m]"),
+        rrb.TimeSeriesView(origin="plots/formation_error_m", name="formation error [m]"),
     )
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -276,6 +284,46 @@ def _log_plots(rec: rr.RecordingStream, result: Result) -> None:
             rec.log(path, rr.SeriesLines(names=name, colors=[rgb]), static=True)
             scalars = rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64))
             rec.send_columns(path, indexes=time, columns=scalars)
+
+
+def _log_formation(rec: rr.RecordingStream, result: Result) -> None:
+    """Ideal slots, leader-follower links and the team's separation over time."""
+    tr = result.trajectory
+    T, N = tr.p_W.shape[:2]
+    if T == 0 or N < 2:
+        return
+    t = tr.t_s
+    step = max(1, T // MAX_LINK_ROWS)
+    rows = np.arange(0, T, step)
+    slots = tr.slot_W[rows].reshape(-1, 3)
+    rec.log("world/slots", rr.Points3D.from_fields(radii=0.25, colors=[[255, 255, 255]]),
+            static=True)
+    rec.send_columns("world/slots", indexes=[_time(t[rows])],
+                     columns=rr.Points3D.columns(positions=slots).partition([N] * len(rows)))
+    strips, lengths = [], []
+    for k in rows:
+        lead = int(tr.leader[k])
+        mates = [j for j in range(N) if j != lead and tr.active[k, j]]
+        strips.extend([np.stack([tr.p_W[k, lead], tr.p_W[k, j]]) for j in mates])
+        lengths.append(len(mates))
+    rec.log("world/links", rr.LineStrips3D.from_fields(radii=0.03, colors=[[120, 200, 255]]),
+            static=True)
+    rec.send_columns("world/links", indexes=[_time(t[rows])],
+                     columns=rr.LineStrips3D.columns(strips=strips).partition(lengths))
+    iu = np.triu_indices(N, 1)
+    d = np.linalg.norm(tr.p_W[:, :, None] - tr.p_W[:, None], axis=-1)[:, iu[0], iu[1]]
+    both = tr.active[:, iu[0]] & tr.active[:, iu[1]]
+    sep = np.where(both, d, np.inf).min(axis=1)
+    sep = np.where(np.isfinite(sep), sep, np.nan)
+    rec.log("plots/separation_m", rr.SeriesLines(names="min separation"), static=True)
+    rec.send_columns("plots/separation_m", indexes=[_time(t)],
+                     columns=rr.Scalars.columns(scalars=sep))
+    form = np.linalg.norm(tr.p_W - tr.slot_W, axis=2)
+    for i in range(min(N, MAX_PLOTTED_DRONES)):
+        path = f"plots/formation_error_m/{i}"
+        rec.log(path, rr.SeriesLines(names=f"drone {i}", colors=[_drone_rgb(i)]), static=True)
+        rec.send_columns(path, indexes=[_time(t)],
+                         columns=rr.Scalars.columns(scalars=form[:, i]))
 
 
 def _log_events(rec: rr.RecordingStream, result: Result) -> None:

@@ -65,6 +65,9 @@ class Trajectory:
         thrust_n: Rotor thrusts applied, shape (T, N, 4), N.
         active: Whether each drone's motors are running, shape (T, N).
         z_meas_m: Altitude the controllers saw (noisy when a sensor says so), shape (T, N), m.
+        slot_W: Ideal formation slot of each drone given the true leader state, (T, N, 3), m
+            (the drone's own reference where it has no slot, e.g. a single drone).
+        leader: Index of the team's leader at each sample, (T,).
     """
 
     t_s: np.ndarray
@@ -80,6 +83,8 @@ class Trajectory:
     thrust_n: np.ndarray
     active: np.ndarray
     z_meas_m: np.ndarray
+    slot_W: np.ndarray
+    leader: np.ndarray
 
     @property
     def n_drones(self) -> int:

@@ -86,6 +86,13 @@ class Wind:
 
 
 @dataclass(frozen=True)
+class Comms:
+    latency_s: float = 0.0
+    loss: float = 0.0
+    timeout_s: float = 0.5
+
+
+@dataclass(frozen=True)
 class Failure:
     drone: int
     at_s: float
@@ -113,6 +120,7 @@ class Scenario:
     safety: Safety = field(default_factory=Safety)
     sensors: Sensors = field(default_factory=Sensors)
     wind: Wind = field(default_factory=Wind)
+    comms: Comms = field(default_factory=Comms)
     failures: tuple[Failure, ...] = ()
     reconfigure: tuple[Reconfigure, ...] = ()
     source: str = "<memory>"
@@ -198,6 +206,7 @@ _SECTIONS: dict[str, dict[str, Check]] = {
     "safety": {"zone_radius_m": positive, "shield_m": positive, "clearance_m": positive,
                "max_speed_mps": positive, "min_separation_m": positive},
     "sensors": {"altitude_noise_std_m": non_negative, "gyro_noise_std_radps": non_negative},
+    "comms": {"latency_s": non_negative, "loss": non_negative, "timeout_s": positive},
     "wind": {"kind": one_of(WIND_KINDS), "speed_mps": non_negative, "direction": vector((2, 3)),
              "period_s": positive, "duration_s": positive},
 }
@@ -326,6 +335,7 @@ def from_dict(raw: dict[str, Any], *, source: str = "<memory>",
         safety=Safety(**{k: float(v) for k, v in s["safety"].items()}),
         sensors=Sensors(**{k: float(v) for k, v in s["sensors"].items()}),
         wind=wind,
+        comms=Comms(**{k: float(v) for k, v in s["comms"].items()}),
         failures=tuple(Failure(t["drone"], float(t["at_s"])) for t in tables["failures"]),
         reconfigure=tuple(Reconfigure(float(t["at_s"]), t["formation"])
                           for t in tables["reconfigure"]),
@@ -357,6 +367,12 @@ def _cross_checks(sc: Scenario, fail: Callable[[str, Any, str], ScenarioError]) 
         raise fail("team.formation", t.formation, "'custom' needs team.offsets_m")
     if t.size > 1000:
         raise fail("team.size", t.size, "must be <= 1000")
+    for k, r in enumerate(sc.reconfigure):
+        if r.formation == "custom":
+            raise fail(f"reconfigure[{k}].formation", r.formation,
+                       "reconfiguring to 'custom' is not supported (give a named shape)")
+        if r.at_s > sc.duration_s:
+            raise fail(f"reconfigure[{k}].at_s", r.at_s, f"is after duration_s = {sc.duration_s}")
     for k, f in enumerate(sc.failures):
         if f.drone >= t.size:
             raise fail(f"failures[{k}].drone", f.drone, f"must be < team.size = {t.size}")
@@ -366,6 +382,21 @@ def _cross_checks(sc: Scenario, fail: Callable[[str, Any, str], ScenarioError]) 
         if ob.center_m[2] - (ob.size_m[2] if ob.shape == "box" else ob.size_m[1]) / 2 < -1e-9:
             raise fail(f"obstacles[{k}].center_m", list(ob.center_m),
                        "puts the obstacle below the floor (z - height/2 < 0)")
+    if sc.comms.loss >= 1:
+        raise fail("comms.loss", sc.comms.loss, "must be < 1 (a probability)")
+    if sc.comms.timeout_s <= sc.comms.latency_s:
+        raise fail("comms.timeout_s", sc.comms.timeout_s,
+                   f"must exceed comms.latency_s = {sc.comms.latency_s}")
+    from mjquad import formation as fm
+
+    if t.formation != "custom" and not fm.admits(t.formation, t.size):
+        try:
+            fm.slots(t.formation, t.size, 1.0)
+        except fm.FormationError as e:
+            raise fail("team.formation", t.formation, str(e)) from None
+    if sc.safety.min_separation_m >= t.spacing_m:
+        raise fail("safety.min_separation_m", sc.safety.min_separation_m,
+                   f"must be below team.spacing_m = {t.spacing_m}")
     if sc.wind.kind == "gusts" and sc.wind.duration_s > sc.wind.period_s:
         raise fail("wind.duration_s", sc.wind.duration_s,
                    f"must not exceed wind.period_s = {sc.wind.period_s}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -10,12 +11,14 @@ import numpy as np
 from dm_control import composer
 from dm_control.rl import control
 
-from mjquad import aero
+from mjquad import aero, formation
 from mjquad import gains as gains_mod
 from mjquad.arena import TeamArena
+from mjquad.comms import LinkConfig
 from mjquad.control.backstepping import BacksteppingController
-from mjquad.control.base import Controller, Reference
+from mjquad.control.base import Controller
 from mjquad.control.pid import PIDController
+from mjquad.leader_follower import LeaderFollower, Plan
 from mjquad.mission import Mission
 from mjquad.result import Result
 from mjquad.scenario import Scenario, ScenarioError
@@ -50,20 +53,23 @@ def _unsupported(sc: Scenario) -> None:
         fail("sensors", sc.sensors, "sensor noise")
     if sc.wind.kind == "turbulence":
         fail("wind.kind", sc.wind.kind, "Dryden turbulence")
-    if sc.reconfigure:
-        fail("reconfigure", sc.reconfigure[0], "formation reconfiguration")
-    if sc.team.formation not in ("line", "custom"):
-        fail("team.formation", sc.team.formation, "this formation shape")
 
 
-def team_offsets(sc: Scenario) -> np.ndarray:
-    """Per-drone offsets from the leader's reference, world frame, (N, 3) m."""
+def initial_slots_B(sc: Scenario) -> np.ndarray:
+    """Offset of each drone from the leader in the leader frame at the start, (N, 3) m.
+
+    Drone ``team.leader`` takes slot 0 and the others the remaining slots in index order;
+    ``custom`` offsets are given per drone (the leader's is subtracted).
+    """
     t = sc.team
-    if t.offsets_m:
-        off = np.array(t.offsets_m, dtype=float)
-        return off - off[t.leader]
-    idx = np.arange(t.size) - t.leader
-    return np.column_stack([np.zeros(t.size), -idx * t.spacing_m, np.zeros(t.size)])
+    custom = np.array(t.offsets_m, dtype=float) if t.offsets_m else None
+    if t.formation == "custom":
+        return custom - custom[t.leader]
+    shape_slots = formation.slots(t.formation, t.size, t.spacing_m)
+    out = np.zeros((t.size, 3))
+    others = [i for i in range(t.size) if i != t.leader]
+    out[others] = shape_slots[1:]
+    return out
 
 
 def landed_height_m(model: mujoco.MjModel, body_id: int) -> float:
@@ -114,8 +120,18 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     mission = Mission(start_m=m.start_m, altitude_m=m.altitude_m, waypoints_m=m.waypoints_m,
                       speed_mps=m.speed_mps, depart_s=m.depart_s,
                       yaw_rad=float(np.radians(m.yaw_deg)))
-    offsets = team_offsets(sc)
     n = sc.team.size
+    plan = Plan(shape=sc.team.formation, spacing_m=sc.team.spacing_m,
+                custom_m=initial_slots_B(sc) if sc.team.formation == "custom" else None,
+                schedule=tuple((r.at_s, r.formation) for r in sc.reconfigure),
+                max_speed_mps=sc.safety.max_speed_mps,
+                separation_m=2.0 * sc.safety.min_separation_m)
+    if plan.custom_m is not None:  # slot order: the leader first, then the others by index
+        order = [sc.team.leader] + [i for i in range(n) if i != sc.team.leader]
+        plan = dataclasses.replace(plan, custom_m=plan.custom_m[order])
+    heading0 = (float(np.arctan2(mission.seg_dir[0][1], mission.seg_dir[0][0]))
+                if len(mission.seg_dir) else float(np.radians(m.yaw_deg)))
+    offsets = formation.rotate(initial_slots_B(sc), heading0)
     # Standing on the floor below the start of each slot, rotors at rest.
     probe = mujoco.MjModel.from_xml_string(arena.mjcf_model.to_xml_string(),
                                            arena.mjcf_model.get_assets())
@@ -127,10 +143,10 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     initial = TeamState(p_W=start, q_WB=quat_from_euler_zyx(np.column_stack(
         [np.zeros(n), np.zeros(n), yaw])), v_W=np.zeros((n, 3)), w_B=np.zeros((n, 3)))
 
-    def reference(t_s: float, state: TeamState) -> Reference:
-        lead = mission.leader(t_s)
-        return Reference(lead.p_W + offsets, np.repeat(lead.v_W, n, 0),
-                         np.repeat(lead.a_W, n, 0), np.repeat(lead.yaw_rad, n))
+    c = sc.comms
+    reference = LeaderFollower(mission, plan, n, sc.team.leader,
+                               LinkConfig(c.latency_s, c.loss, c.timeout_s),
+                               sc.physics.control_timestep_s)
 
     ph = sc.physics
 
@@ -156,6 +172,7 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
         initial_state=initial, controller=None,
         controller_factory=lambda params: make_controller(kind, gains_name, params),
         aero=aero_factory, wind=wind, failures=[(f.drone, f.at_s) for f in sc.failures],
+        seed=sc.seed if seed is None else seed,
     )
     env = composer.Environment(
         # Half a control step below the duration, so float round-off cannot add a step.
@@ -192,7 +209,7 @@ def execute(b: Built, *, seed: int) -> Result:
     steps = int(round(physics.data.time / physics.model.opt.timestep))
     result = Result(
         scenario=b.scenario.name, controller=b.controller_name, seed=seed, status=status,
-        message=message, trajectory=task.log.freeze(), events=tuple(task.events),
+        message=message, trajectory=task.log.freeze(), events=tuple(task.all_events()),
         obstacles=b.scenario.obstacles,
         roles=tuple("leader" if i == b.scenario.team.leader else "follower"
                     for i in range(b.scenario.team.size)),

@@ -27,7 +27,9 @@ from mjquad.rotor import RotorBank
 from mjquad.team import TeamState, TeamView, euler_rates, euler_zyx, quat_to_rotmat
 from mjquad.vehicle import VehicleParams
 
-#: A reference source: (t_s, state) -> per-drone Reference.
+#: A plain reference source: (t_s, state) -> per-drone Reference. Richer sources (the
+#: leader–follower logic) also have ``reset(rng, state)``, take the active mask as a third
+#: argument and may expose ``events`` and ``telemetry()``.
 ReferenceFn = Callable[[float, TeamState], Reference]
 #: Wind velocity at each drone: (t_s, p_W (N, 3)) -> (N, 3) m/s.
 WindFn = Callable[[float, np.ndarray], np.ndarray]
@@ -54,6 +56,7 @@ class TeamTask(composer.Task):
         failures: Sequence[tuple[int, float]] = (),
         crash_speed_mps: float = 2.0,
         initial_rotor_rpm: float | str = 0.0,
+        seed: int = 0,
     ) -> None:
         """Creates the task.
 
@@ -71,6 +74,8 @@ class TeamTask(composer.Task):
             crash_speed_mps: Floor impact speed above which a drone has crashed.
             initial_rotor_rpm: Rotor speed at reset, RPM, or ``"hover"`` for the speed whose
                 thrust is m g / 4 (a team that starts in the air).
+            seed: Seed of the episode's ``np.random.Generator`` (radio losses, sensor noise);
+                composer's own ``random_state`` is not used.
         """
         self._arena = arena
         physics_dt = arena.mjcf_model.option.timestep
@@ -84,6 +89,7 @@ class TeamTask(composer.Task):
         self._failures = tuple(failures)
         self._crash_speed = crash_speed_mps
         self._initial_rpm = initial_rotor_rpm
+        self._seed = seed
         self.params: VehicleParams | None = None
         self.log: TrajectoryLog | None = None
         self.events: list[Event] = []
@@ -137,6 +143,10 @@ class TeamTask(composer.Task):
             self._controller.reset(n)
         self.view.set_state(physics, self._initial)
         self.active = np.ones(n, dtype=bool)
+        self.rng = np.random.default_rng(self._seed)
+        self._rich_reference = hasattr(self._reference, "reset")
+        if self._rich_reference:
+            self._reference.reset(self.rng.spawn(1)[0], self._initial)
         self._pending_failures = sorted(self._failures, key=lambda f: f[1])
         self.events = []
         self.status, self.message = "completed", ""
@@ -154,7 +164,10 @@ class TeamTask(composer.Task):
         self._apply_failures(t)
         state = self.view.state(physics)
         meas = self._measure(state)
-        ref = self._reference(t, state)
+        if self._rich_reference:
+            ref = self._reference(t, state, self.active)
+        else:
+            ref = self._reference(t, state)
         self._ref = ref
         if self._controller is not None:
             u = self._controller.compute(meas, ref, self.control_timestep)
@@ -209,11 +222,17 @@ class TeamTask(composer.Task):
             raise DivergenceError(
                 f"t={t:.3f} s: non-finite state of drone(s) {np.flatnonzero(bad).tolist()}")
         self._check_contacts(physics, t, state)
+        extras = self._reference.telemetry() if hasattr(self._reference, "telemetry") else {}
         self.log.append(t, state, self._ref, self._u, self.rotors, self._thrust, self.active,
-                        self._meas.p_W[:, 2])
+                        self._meas.p_W[:, 2], extras)
 
     def should_terminate_episode(self, physics) -> bool:
         return self.status != "completed"
+
+    def all_events(self) -> list[Event]:
+        """The task's and the reference source's events, in time order."""
+        extra = list(getattr(self._reference, "events", []))
+        return sorted(self.events + extra, key=lambda e: e.t_s)
 
     # ----------------------------------------------------------------------------- helpers
 
