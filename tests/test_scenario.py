@@ -48,6 +48,16 @@ BAD = [
     ('duration_s = 10\n[[failures]]\ndrone = 3\nat_s = 1\n',
      "failures[0].drone = 3: must be < team.size = 1"),
     ('physics = 3\n', "physics = 3: must be a table"),
+    ('[team]\nsize = 5\nformation = "diamond"\n',
+     "team.formation = 'diamond': formation 'diamond' holds exactly 4 drones, got 5"),
+    ('[team]\nsize = 3\nformation = "hexagon"\n', "team.formation = 'hexagon': must be one of"),
+    ('[team]\nsize = 2\nformation = "custom"\noffsets_m = [[0, 0]]\n',
+     "team.offsets_m = [[0.0, 0.0, 0.0]]: needs one offset per drone (team.size = 2)"),
+    ('[comms]\nloss = 1.5\n', "comms.loss = 1.5: must be < 1"),
+    ('[comms]\nlatency_s = 1.0\ntimeout_s = 0.5\n',
+     "comms.timeout_s = 0.5: must exceed comms.latency_s = 1.0"),
+    ('[[reconfigure]]\nat_s = 5\nformation = "star"\n',
+     "reconfigure[0].formation = 'star': must be one of"),
     ('[physics\n', "invalid TOML"),
 ]
 

@@ -268,9 +268,16 @@ class LeaderFollower:
                 table.new_B[j] = new_slots_B[1 + k]
                 table.old_B[j] = cur_B[j]
         travel = max(float(np.linalg.norm(table.new_B[j] - table.old_B[j])) for j in members)
-        # Minimum-jerk peak speed is 1.875 x average: keep it at half the speed limit.
-        duration = 0.0 if instant else max(1.0, 1.875 * travel / (0.5 * self.plan.max_speed_mps))
+        # Minimum-jerk peak speed is 1.875 x the average: keep the slots' peak speed within
+        # 80 % of what the speed limit leaves beside the leader's own speed.
+        lead_speed = float(np.linalg.norm(self.mission.leader(t).v_W[0, :2]))
+        peak = max(0.5, 0.8 * (self.plan.max_speed_mps - lead_speed))
+        duration = 0.0 if instant else max(1.0, 1.875 * travel / peak)
         table.t0_s, table.t1_s = t, t + duration
+        if not instant:
+            self.events.append(Event(t, "slots", int(me),
+                                     f"'{shape}' with {m} members, transition "
+                                     f"{duration:.1f} s (until {t + duration:.1f} s)"))
         return table
 
     def _course(self, t: float, previous: float | None, v: np.ndarray | None = None,
