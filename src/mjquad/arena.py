@@ -8,6 +8,7 @@ import numpy as np
 from dm_control import composer
 
 from mjquad.result import Obstacle
+from mjquad.sensing import OBSTACLE_GROUP
 from mjquad.vehicle import Quadrotor
 
 INTEGRATORS = ("Euler", "implicitfast", "implicit")
@@ -121,12 +122,12 @@ def _add_obstacle(worldbody, index: int, ob: Obstacle):
         half = [0.5 * s for s in ob.size_m]
         return worldbody.add(
             "geom", name=f"obstacle{index}", type="box", pos=ob.center_m, size=half,
-            rgba=(0.8, 0.3, 0.2, 1.0),
+            rgba=(0.8, 0.3, 0.2, 1.0), group=OBSTACLE_GROUP,
         )
     if ob.shape == "cylinder":
         radius, height = ob.size_m
         return worldbody.add(
             "geom", name=f"obstacle{index}", type="cylinder", pos=ob.center_m,
-            size=(radius, 0.5 * height), rgba=(0.8, 0.3, 0.2, 1.0),
+            size=(radius, 0.5 * height), rgba=(0.8, 0.3, 0.2, 1.0), group=OBSTACLE_GROUP,
         )
     raise ValueError(f"obstacle {index}: shape must be 'box' or 'cylinder', got {ob.shape!r}")

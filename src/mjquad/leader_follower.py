@@ -18,10 +18,12 @@ The true states are used only for the metrics (ideal slots), never for the decis
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from mjquad import formation as fm
+from mjquad.avoidance import AvoidanceConfig, Guide
 from mjquad.comms import Link, LinkConfig
 from mjquad.control.base import Reference
 from mjquad.mission import Mission
@@ -104,12 +106,24 @@ class LeaderMsg:
     turn_rate_radps: float = 0.0
 
 
+class Broadcast(NamedTuple):
+    """One member's radio payload besides its state."""
+
+    lead: LeaderMsg | None  # present while the member leads
+    hits: np.ndarray | None  # its latest ray hits, (k, 3), on the steps it scanned
+
+
 class LeaderFollower:
-    """Reference source for a team flying ``mission`` in formation."""
+    """Reference source for a team flying ``mission`` in formation.
+
+    The mission's progress (and its obstacle rescue manoeuvres) is the :class:`Guide` that
+    the leading member advances; sensed obstacle points reach it over the radio.
+    """
 
     def __init__(self, mission: Mission, plan: Plan, n: int, leader: int, link: LinkConfig,
-                 control_dt_s: float) -> None:
-        self.mission = mission
+                 control_dt_s: float, avoidance: AvoidanceConfig | None = None) -> None:
+        self.route = mission
+        self.mission = Guide(mission, avoidance or AvoidanceConfig())
         self.plan = plan
         self.n = n
         self.leader0 = leader
@@ -124,9 +138,12 @@ class LeaderFollower:
     def reset(self, rng: np.random.Generator, state: TeamState) -> None:
         """Starts an episode from ``state`` (drones standing at their initial slots)."""
         self.link = Link(self.n, self.link_cfg, self.dt, rng)
+        self.mission.reset()
+        self.hits: list[np.ndarray | None] = [None] * self.n
+        self._consumed = np.full((self.n, self.n), -np.inf)
         self.carrot = state.p_W.copy()
-        self.carrot[:, 2] = self.mission.points[0, 2]
-        self.events: list[Event] = []
+        self.carrot[:, 2] = self.route.points[0, 2]
+        self._events: list[Event] = []
         self.schedule = list(self.plan.schedule)
         self.shape = self.plan.shape
         self.heading = self._course(0.0, None)
@@ -146,15 +163,16 @@ class LeaderFollower:
         self.messages[self.leader0] = LeaderMsg(0.0, self.tables[self.leader0], self.heading,
                                                 lead_ref.p_W[0], lead_ref.v_W[0])
         self.link.prime(0.0, state.p_W, state.v_W,
-                        [self.messages.get(i) for i in range(self.n)])
+                        [Broadcast(self.messages.get(i), None) for i in range(self.n)])
 
     # ------------------------------------------------------------------------------ per step
 
     def __call__(self, t: float, state: TeamState, active: np.ndarray) -> Reference:
         p, v = state.p_W, state.v_W
         link = self.link
-        payloads = [self.messages.get(i) if self.believed_leader[i] == i else None
-                    for i in range(self.n)]
+        payloads = [Broadcast(self.messages.get(i) if self.believed_leader[i] == i else None,
+                              self.hits[i]) for i in range(self.n)]
+        self.hits = [None] * self.n
         link.broadcast(t, p, v, active, payloads)
         link.deliver()
         link.hear_self(t, p, v, payloads)
@@ -162,6 +180,7 @@ class LeaderFollower:
         leaders = self._leaders(alive, active)
         self._note_leader_changes(t, leaders, active)
         self.believed_leader = leaders
+        self._advance_mission(t, leaders, alive, active)
         lead_ref = self.mission.leader(t)
         aim = self.carrot.copy()
         v_ff = np.zeros((self.n, 3))
@@ -176,7 +195,8 @@ class LeaderFollower:
                 self.messages[i] = LeaderMsg(t, table, self.heading, aim[i].copy(),
                                              v_ff[i].copy(), self.turn_rate)
                 continue
-            msg = link.payload[i][L]
+            heard = link.payload[i][L]
+            msg = None if heard is None else heard.lead
             off = None if msg is None else msg.table.offset_B(i, t)
             if off is None:  # no slot from this leader yet: keep going as before
                 v_ff[i] = self.v_last[i]
@@ -198,6 +218,47 @@ class LeaderFollower:
         yaw = np.full(self.n, lead_ref.yaw_rad[0])
         return Reference(self.carrot.copy(), ref_v, np.zeros((self.n, 3)), yaw)
 
+    def sense(self, hits: list[np.ndarray]) -> None:
+        """This step's ray hits of each member (broadcast with its next message)."""
+        self.hits = [h if len(h) else None for h in hits]
+
+    @property
+    def events(self) -> list[Event]:
+        """Formation and mission events (reconfigurations, losses, rescues), in time order."""
+        return sorted(self._events + self.mission.events, key=lambda e: e.t_s)
+
+    @property
+    def status(self) -> str:
+        """``"blocked"`` once the mission cannot go on, else ``"ok"``."""
+        return self.mission.status
+
+    @property
+    def message(self) -> str:
+        return self.mission.message
+
+    def _advance_mission(self, t: float, leaders: np.ndarray, alive: np.ndarray,
+                         active: np.ndarray) -> None:
+        """The leading member feeds its map and advances the mission by one step."""
+        running = np.flatnonzero(active)
+        if running.size == 0:
+            return
+        L = int(leaders[running[0]])
+        own = self.link.payload[L][L]
+        if own is not None and own.hits is not None:
+            self.mission.observe(own.hits)
+        for j in np.flatnonzero(alive[L]):
+            heard = self.link.payload[L][j]
+            stamp = self.link.stamp_s[L, j]
+            if j != L and heard is not None and heard.hits is not None \
+                    and stamp > self._consumed[L, j]:
+                self.mission.observe(heard.hits)
+                self._consumed[L, j] = stamp
+        table = self.tables.get(L)
+        half = 0.0
+        if table is not None:
+            half = max(abs(float(o[1])) for o in [*table.new_B.values(), *table.old_B.values()])
+        self.mission.advance(t, self.dt, self.link.p_W[L][alive[L]], half)
+
     def telemetry(self) -> dict[str, np.ndarray]:
         """Per-step values for the log: ideal slots (truth) and the team's leader."""
         return {"slot_W": self.slot_W.copy(), "leader": np.array(self.team_leader)}
@@ -213,7 +274,7 @@ class LeaderFollower:
         reshape = None
         while self.schedule and self.schedule[0][0] <= t + 1e-9:
             at, reshape = self.schedule.pop(0)
-            self.events.append(Event(t, "reconfigure", None,
+            self._events.append(Event(t, "reconfigure", None,
                                      f"reconfigure to '{reshape}' (scheduled at {at:g} s)"))
         before = self.heading
         self.heading = self._course(t, self.heading, mission_v, old)
@@ -224,7 +285,7 @@ class LeaderFollower:
             self.shape = reshape
         if old is not None and set(old.members) - set(members):
             lost = sorted(set(old.members) - set(members))
-            self.events.append(Event(t, "member_lost", None,
+            self._events.append(Event(t, "member_lost", None,
                                      f"drone {me} (leading) no longer hears {lost}; "
                                      f"{len(members)} members reform"))
         positions = self.link.p_W[me]
@@ -244,7 +305,7 @@ class LeaderFollower:
         members = (int(me), *[int(j) for j in members if j != me])
         m = len(members)
         if not fm.admits(shape, m) or (shape == "custom" and m != self.n):
-            self.events.append(Event(t, "formation_fallback", None,
+            self._events.append(Event(t, "formation_fallback", None,
                                      f"'{shape}' cannot hold {m} drones; flying "
                                      f"'{FALLBACK_SHAPE}'"))
             shape = FALLBACK_SHAPE
@@ -275,7 +336,7 @@ class LeaderFollower:
         duration = 0.0 if instant else max(1.0, 1.875 * travel / peak)
         table.t0_s, table.t1_s = t, t + duration
         if not instant:
-            self.events.append(Event(t, "slots", int(me),
+            self._events.append(Event(t, "slots", int(me),
                                      f"'{shape}' with {m} members, transition "
                                      f"{duration:.1f} s (until {t + duration:.1f} s)"))
         return table
@@ -305,10 +366,10 @@ class LeaderFollower:
         return previous + float(np.clip(step, -limit, limit))
 
     def _first_course(self) -> float:
-        if len(self.mission.seg_dir):
-            d = self.mission.seg_dir[0]
+        if len(self.route.seg_dir):
+            d = self.route.seg_dir[0]
             return float(np.arctan2(d[1], d[0]))
-        return self.mission.yaw_rad
+        return self.route.yaw_rad
 
     # ------------------------------------------------------------------------------ helpers
 
@@ -366,7 +427,7 @@ class LeaderFollower:
             return
         team_leader = int(leaders[running[0]])
         if team_leader != self.team_leader:
-            self.events.append(Event(t, "leader_change", team_leader,
+            self._events.append(Event(t, "leader_change", team_leader,
                                      f"drone {team_leader} takes the lead from drone "
                                      f"{self.team_leader}"))
             self.team_leader = team_leader

@@ -93,8 +93,11 @@ def compute(result: Result, built: Any) -> dict[str, Any]:
             "altitude": alt,
         })
     clearance = None
-    if result.obstacles and len(t):
-        clearance = float(min(obstacle_distance(tr.p_W, ob).min() for ob in result.obstacles))
+    running = tr.active
+    if result.obstacles and len(t) and running.any():
+        # Hull surface to obstacle surface, over running drones.
+        clearance = float(min(obstacle_distance(tr.p_W[running], ob).min()
+                              for ob in result.obstacles)) - built.hull_radius_m
     form_err = form[follower] if follower.any() else None
     leader = int(leader_at[-1]) if len(t) else sc.team.leader
     complete = result.status == "completed" and len(t) > 0 and bool(
@@ -118,10 +121,26 @@ def compute(result: Result, built: Any) -> dict[str, Any]:
             "formation_error_rms_m": _rms(form_err) if form_err is not None else None,
             "formation_error_max_m": float(form_err.max()) if form_err is not None else None,
             "mission_complete": complete,
+            **_route_metrics(tr, mission, leader_at, t),
         },
+        "detours": list(getattr(built.task._reference.mission, "detours", [])),
         "drones": drones,
         "events": [dataclasses.asdict(e) for e in result.events],
     }
+
+
+def _route_metrics(tr, mission, leader_at: np.ndarray, t: np.ndarray) -> dict[str, Any]:
+    """Path-length overhead and time off the nominal path of the leading drone."""
+    if mission.length_m == 0 or len(t) < 2:
+        return {"path_length_overhead": None, "time_off_path_s": None}
+    lead_p = tr.p_W[np.arange(len(t)), leader_at]
+    flying = t >= mission.depart_s
+    steps = np.linalg.norm(np.diff(lead_p[:, :2], axis=0), axis=1)[flying[1:]]
+    flown = float(steps.sum())
+    _, off = mission.project(lead_p[flying, :2])
+    dt = float(t[1] - t[0])
+    return {"path_length_overhead": flown / mission.length_m - 1.0,
+            "time_off_path_s": float(np.count_nonzero(off > 1.0) * dt)}
 
 
 def _z0(built: Any, i: int) -> float:

@@ -60,3 +60,34 @@ class Mission:
             if t_s >= self.depart_s:
                 v = self.seg_dir[k] * self.speed
         return Reference(p[None], v[None], np.zeros((1, 3)), np.array([self.yaw_rad]))
+
+    def at(self, s_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Point (3,) and unit direction (3,) of the path at arc length ``s_m`` (clamped)."""
+        if self.seg_len.size == 0:
+            return self.points[0].copy(), np.array([np.cos(self.yaw_rad), np.sin(self.yaw_rad), 0])
+        s = float(np.clip(s_m, 0.0, self.length_m))
+        k = min(int(np.searchsorted(self.cum_len, s, side="right") - 1), self.seg_len.size - 1)
+        return self.points[k] + self.seg_dir[k] * (s - self.cum_len[k]), self.seg_dir[k].copy()
+
+    def project(self, p_xy: np.ndarray, s_from: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Arc length of the nearest path point and the distance to it, for (k, 2) points.
+
+        Only the part of the path from ``s_from`` on is considered.
+        """
+        p_xy = np.atleast_2d(p_xy)
+        if self.seg_len.size == 0:
+            d = np.linalg.norm(p_xy - self.points[0, :2], axis=1)
+            return np.zeros(len(p_xy)), d
+        best_s = np.zeros(len(p_xy))
+        best_d = np.full(len(p_xy), np.inf)
+        for k in range(self.seg_len.size):
+            a = self.points[k, :2]
+            u = self.seg_dir[k, :2]
+            lo = max(0.0, s_from - self.cum_len[k])
+            if lo > self.seg_len[k]:
+                continue
+            s = np.clip((p_xy - a) @ u, lo, self.seg_len[k])
+            d = np.linalg.norm(p_xy - (a + s[:, None] * u), axis=1)
+            better = d < best_d
+            best_d[better], best_s[better] = d[better], self.cum_len[k] + s[better]
+        return best_s, best_d

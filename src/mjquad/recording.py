@@ -16,6 +16,9 @@ Entity layout:
     ``world/links``: ``LineStrips3D`` from the leader to each running follower (sub-sampled).
     ``plots/separation_m``: smallest distance between two running drones.
     ``plots/formation_error_m/{i}``: distance of each drone from its ideal slot.
+    ``world/sensed``: ray hits of the obstacle sensors, at the time of each scan.
+    ``world/safety_zone``: the leader's safety zone ring (sub-sampled).
+    ``world/manoeuvres/{k}``: each planned half-circle rescue manoeuvre (final plan).
     ``plots/...`` (first :data:`MAX_PLOTTED_DRONES` drones only, to keep files small):
     ``plots/position/{i}/{x,y,z}``, ``plots/reference/{i}/{x,y,z}``: ``Scalars``, m.
     ``plots/rotor_speed_rpm/{i}/{1..4}``: ``Scalars``, RPM.
@@ -109,6 +112,7 @@ def write_rrd(
         _log_drones(rec, result)
         _log_plots(rec, result)
         _log_formation(rec, result)
+        _log_avoidance(rec, result)
         _log_events(rec, result)
         rec.flush()
     finally:
@@ -324,6 +328,43 @@ def _log_formation(rec: rr.RecordingStream, result: Result) -> None:
         rec.log(path, rr.SeriesLines(names=f"drone {i}", colors=[_drone_rgb(i)]), static=True)
         rec.send_columns(path, indexes=[_time(t)],
                          columns=rr.Scalars.columns(scalars=form[:, i]))
+
+
+def _log_avoidance(rec: rr.RecordingStream, result: Result) -> None:
+    """Sensed ray hits, the leader's safety zone and each planned half circle."""
+    ann = result.annotations
+    tr = result.trajectory
+    sensed = ann.get("sensed", [])
+    if sensed:
+        times = np.array([s[0] for s in sensed])
+        pts = [np.asarray(s[1], dtype=float) for s in sensed]
+        rec.log("world/sensed", rr.Points3D.from_fields(radii=0.15, colors=[[255, 200, 0]]),
+                static=True)
+        rec.send_columns("world/sensed", indexes=[_time(times)],
+                         columns=rr.Points3D.columns(positions=np.concatenate(pts)).partition(
+                             [len(p) for p in pts]))
+    zone = ann.get("zone_radius_m")
+    if zone and len(tr.t_s) and result.obstacles:
+        rows = np.arange(0, len(tr.t_s), max(1, len(tr.t_s) // MAX_LINK_ROWS))
+        ang = np.linspace(0.0, 2.0 * np.pi, 49)
+        ring = np.column_stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)]) * zone
+        lead_p = tr.p_W[rows, tr.leader[rows]]
+        rec.log("world/safety_zone", rr.LineStrips3D.from_fields(radii=0.05,
+                                                                 colors=[[255, 120, 0]]),
+                static=True)
+        rec.send_columns("world/safety_zone", indexes=[_time(tr.t_s[rows])],
+                         columns=rr.LineStrips3D.columns(strips=[ring + p for p in lead_p]))
+    for k, det in enumerate(ann.get("detours", [])):
+        c, r, side = np.asarray(det["center_m"]), det["radius_m"], det["side"]
+        d = np.asarray(det.get("direction", [1.0, 0.0]))
+        n = np.array([-d[1], d[0]])
+        th = np.linspace(det["theta_start"], det["theta_end"], 60)
+        arc = c + r * (-np.cos(th)[:, None] * d + side * np.sin(th)[:, None] * n)
+        z = float(tr.p_W[0, 0, 2]) if len(tr.t_s) else 0.0
+        z = float(np.median(tr.p_ref_W[:, 0, 2])) if len(tr.t_s) else z
+        rec.log(f"world/manoeuvres/{k}",
+                rr.LineStrips3D([np.column_stack([arc, np.full(len(arc), z)])], radii=0.1,
+                                colors=[[255, 60, 160]]), static=True)
 
 
 def _log_events(rec: rr.RecordingStream, result: Result) -> None:

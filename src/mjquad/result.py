@@ -112,6 +112,8 @@ class Result:
         wall_time_s: Wall-clock time of the stepping loop, s.
         counters: Named counts, e.g. rotor command saturations.
         metrics: Filled by :func:`mjquad.metrics.compute`.
+        annotations: What recorders may draw beyond the trajectory: ``sensed`` (list of
+            (t_s, (k, 3) hit points)), ``detours`` (planned half circles), ``zone_radius_m``.
     """
 
     scenario: str
@@ -129,6 +131,7 @@ class Result:
     wall_time_s: float
     counters: dict[str, int] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
+    annotations: dict[str, Any] = field(default_factory=dict)
 
     @property
     def sim_time_s(self) -> float:

@@ -68,6 +68,7 @@ class Safety:
     clearance_m: float = 5.0
     max_speed_mps: float = 5.0
     min_separation_m: float = 2.0
+    max_detour_m: float = 150.0
 
 
 @dataclass(frozen=True)
@@ -204,7 +205,8 @@ _SECTIONS: dict[str, dict[str, Check]] = {
     "mission": {"altitude_m": positive, "speed_mps": positive, "start_m": vector(2),
                 "waypoints_m": list_of(vector(2)), "depart_s": non_negative, "yaw_deg": number},
     "safety": {"zone_radius_m": positive, "shield_m": positive, "clearance_m": positive,
-               "max_speed_mps": positive, "min_separation_m": positive},
+               "max_speed_mps": positive, "min_separation_m": positive,
+               "max_detour_m": positive},
     "sensors": {"altitude_noise_std_m": non_negative, "gyro_noise_std_radps": non_negative},
     "comms": {"latency_s": non_negative, "loss": non_negative, "timeout_s": positive},
     "wind": {"kind": one_of(WIND_KINDS), "speed_mps": non_negative, "direction": vector((2, 3)),

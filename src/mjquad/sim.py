@@ -14,6 +14,7 @@ from dm_control.rl import control
 from mjquad import aero, formation
 from mjquad import gains as gains_mod
 from mjquad.arena import TeamArena
+from mjquad.avoidance import AvoidanceConfig
 from mjquad.comms import LinkConfig
 from mjquad.control.backstepping import BacksteppingController
 from mjquad.control.base import Controller
@@ -22,6 +23,7 @@ from mjquad.leader_follower import LeaderFollower, Plan
 from mjquad.mission import Mission
 from mjquad.result import Result
 from mjquad.scenario import Scenario, ScenarioError
+from mjquad.sensing import RayFan
 from mjquad.task import DivergenceError, TeamTask
 from mjquad.team import TeamState, quat_from_euler_zyx
 from mjquad.vehicle import VehicleParams
@@ -43,6 +45,7 @@ class Built:
     arena: TeamArena
     mission: Mission
     offsets_W: np.ndarray
+    hull_radius_m: float = 0.0
 
 
 def _unsupported(sc: Scenario) -> None:
@@ -84,6 +87,23 @@ def landed_height_m(model: mujoco.MjModel, body_id: int) -> float:
         c, h = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
         bottoms.append(model.geom_pos[g, 2] + (R @ c)[2] - np.abs(R[2]) @ h)
     return -float(min(bottoms)) if bottoms else 0.0
+
+
+def hull_radius_m(model: mujoco.MjModel, body_id: int) -> float:
+    """Horizontal radius of the vehicle's collision geoms about its CoM, m."""
+    r = 0.0
+    round_types = (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_SPHERE,
+                   mujoco.mjtGeom.mjGEOM_CAPSULE)
+    for g in np.flatnonzero(model.geom_bodyid == body_id):
+        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
+            continue
+        centre = float(np.hypot(*model.geom_pos[g, :2]))
+        upright = np.allclose(np.abs(model.geom_quat[g]), [1, 0, 0, 0])
+        if model.geom_type[g] in round_types and upright:
+            r = max(r, centre + float(model.geom_size[g, 0]))
+        else:  # bounding sphere: conservative for any other shape or orientation
+            r = max(r, centre + float(model.geom_rbound[g]))
+    return r
 
 
 def make_controller(kind: str, gains_name: str, params: VehicleParams) -> Controller:
@@ -144,9 +164,18 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
         [np.zeros(n), np.zeros(n), yaw])), v_W=np.zeros((n, 3)), w_B=np.zeros((n, 3)))
 
     c = sc.comms
+    s = sc.safety
+    hull = hull_radius_m(probe, base_id)
+    avoid = AvoidanceConfig(zone_radius_m=s.zone_radius_m, clearance_m=s.clearance_m,
+                            shield_m=s.shield_m, hull_radius_m=hull,
+                            max_detour_m=s.max_detour_m)
     reference = LeaderFollower(mission, plan, n, sc.team.leader,
                                LinkConfig(c.latency_s, c.loss, c.timeout_s),
-                               sc.physics.control_timestep_s)
+                               sc.physics.control_timestep_s, avoidance=avoid)
+    # Rays reach past the safety zone; 120 rays (3 deg) at 20 Hz.
+    steps_per_scan = max(1, round(0.05 / sc.physics.control_timestep_s))
+    sensor = (RayFan(n_rays=120, range_m=1.5 * s.zone_radius_m, every=steps_per_scan)
+              if sc.obstacles else None)
 
     ph = sc.physics
 
@@ -172,7 +201,7 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
         initial_state=initial, controller=None,
         controller_factory=lambda params: make_controller(kind, gains_name, params),
         aero=aero_factory, wind=wind, failures=[(f.drone, f.at_s) for f in sc.failures],
-        seed=sc.seed if seed is None else seed,
+        seed=sc.seed if seed is None else seed, sensor=sensor,
     )
     env = composer.Environment(
         # Half a control step below the duration, so float round-off cannot add a step.
@@ -180,7 +209,7 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
         random_state=sc.seed if seed is None else seed,
         raise_exception_on_physics_error=True, strip_singleton_obs_buffer_dim=True,
     )
-    return Built(sc, kind, env, task, arena, mission, offsets)
+    return Built(sc, kind, env, task, arena, mission, offsets, hull)
 
 
 def run(sc: Scenario, *, controller: str | None = None, gains: str | None = None,
@@ -215,6 +244,9 @@ def execute(b: Built, *, seed: int) -> Result:
                     for i in range(b.scenario.team.size)),
         physics_steps=steps, physics_timestep_s=float(physics.model.opt.timestep),
         control_timestep_s=float(task.control_timestep), wall_time_s=wall,
+        annotations={"sensed": list(task.sensed),
+                     "detours": list(task._reference.mission.detours),
+                     "zone_radius_m": b.scenario.safety.zone_radius_m},
         counters={"rotor_speed_saturations": task.rotors.speed_saturations,
                   "rotor_thrust_saturations": task.rotors.thrust_saturations,
                   "mixer_saturations": task.mixer.saturations},

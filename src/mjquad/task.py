@@ -57,6 +57,7 @@ class TeamTask(composer.Task):
         crash_speed_mps: float = 2.0,
         initial_rotor_rpm: float | str = 0.0,
         seed: int = 0,
+        sensor=None,
     ) -> None:
         """Creates the task.
 
@@ -76,6 +77,8 @@ class TeamTask(composer.Task):
                 thrust is m g / 4 (a team that starts in the air).
             seed: Seed of the episode's ``np.random.Generator`` (radio losses, sensor noise);
                 composer's own ``random_state`` is not used.
+            sensor: Obstacle sensor (:class:`mjquad.sensing.RayFan`) whose hits go to the
+                reference source's ``sense``; None for none.
         """
         self._arena = arena
         physics_dt = arena.mjcf_model.option.timestep
@@ -90,6 +93,8 @@ class TeamTask(composer.Task):
         self._crash_speed = crash_speed_mps
         self._initial_rpm = initial_rotor_rpm
         self._seed = seed
+        self._sensor = sensor
+        self.sensed: list[tuple[float, np.ndarray]] = []
         self.params: VehicleParams | None = None
         self.log: TrajectoryLog | None = None
         self.events: list[Event] = []
@@ -149,6 +154,7 @@ class TeamTask(composer.Task):
             self._reference.reset(self.rng.spawn(1)[0], self._initial)
         self._pending_failures = sorted(self._failures, key=lambda f: f[1])
         self.events = []
+        self.sensed = []
         self.status, self.message = "completed", ""
         self.log = TrajectoryLog(n)
         self._geom_drone = np.full(physics.model.ngeom, -1)
@@ -164,6 +170,11 @@ class TeamTask(composer.Task):
         self._apply_failures(t)
         state = self.view.state(physics)
         meas = self._measure(state)
+        if self._sensor is not None and self._sensor.due():
+            hits = self._sensor.scan(physics, state.p_W, self.view.body_ids, self.active)
+            self._reference.sense(hits)
+            if any(len(h) for h in hits):
+                self.sensed.append((t, np.concatenate([h for h in hits if len(h)])))
         if self._rich_reference:
             ref = self._reference(t, state, self.active)
         else:
@@ -222,6 +233,8 @@ class TeamTask(composer.Task):
             raise DivergenceError(
                 f"t={t:.3f} s: non-finite state of drone(s) {np.flatnonzero(bad).tolist()}")
         self._check_contacts(physics, t, state)
+        if self.status == "completed" and getattr(self._reference, "status", "ok") == "blocked":
+            self._end("blocked", self._reference.message, t, -1)
         extras = self._reference.telemetry() if hasattr(self._reference, "telemetry") else {}
         self.log.append(t, state, self._ref, self._u, self.rotors, self._thrust, self.active,
                         self._meas.p_W[:, 2], extras)
@@ -293,4 +306,5 @@ class TeamTask(composer.Task):
 
     def _end(self, status: str, message: str, t: float, drone: int) -> None:
         self.status, self.message = status, message
-        self.events.append(Event(t, status, int(drone), message))
+        if status != "blocked":  # the reference source logged its own blocked event
+            self.events.append(Event(t, status, int(drone), message))
