@@ -46,6 +46,8 @@ def _result() -> Result:
         z_meas_m=p[:, :, 2] + 0.01 * rng.standard_normal((T, N)),
         slot_W=p + 0.1,
         leader=np.zeros(T, dtype=int),
+        wind_W=np.ones((T, N, 3)),
+        drag_W=0.1 * np.ones((T, N, 3)),
     )
     return Result(
         scenario="unit",

@@ -99,6 +99,7 @@ class BodyDrag:
         if not air_density_kgpm3 >= 0:
             raise ValueError(f"air density must be >= 0, got {air_density_kgpm3!r}")
         self.coef = 0.5 * air_density_kgpm3 * params.body_drag_area_m2
+        self.last_force_B: np.ndarray | None = None
 
     def force_B(self, R_WB: np.ndarray, v_rel_W: np.ndarray) -> np.ndarray:
         """Drag force in the body frame for air-relative velocity ``v_rel_W`` (N, 3), N."""
@@ -110,7 +111,8 @@ class BodyDrag:
 
     def add_wrench_B(self, inp: AeroInput, F_B: np.ndarray, tau_B: np.ndarray) -> None:
         v_rel = inp.v_W if inp.wind_W is None else inp.v_W - inp.wind_W
-        F_B += self.force_B(inp.R_WB, v_rel)
+        self.last_force_B = self.force_B(inp.R_WB, v_rel)
+        F_B += self.last_force_B
 
 
 class RotorInertia:

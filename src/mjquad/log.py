@@ -10,7 +10,8 @@ from mjquad.rotor import RotorBank
 from mjquad.team import TeamState
 
 _FIELDS = ("t_s", "p_W", "q_WB", "v_W", "w_B", "p_ref_W", "yaw_ref_rad", "u", "rotor_cmd_rpm",
-           "rotor_speed_rpm", "thrust_n", "active", "z_meas_m", "slot_W", "leader")
+           "rotor_speed_rpm", "thrust_n", "active", "z_meas_m", "slot_W", "leader", "wind_W",
+           "drag_W")
 
 
 class TrajectoryLog:
@@ -44,6 +45,8 @@ class TrajectoryLog:
         extras = extras or {}
         r["slot_W"].append(np.array(extras.get("slot_W", ref.p_W), dtype=float))
         r["leader"].append(int(extras.get("leader", 0)))
+        for key in ("wind_W", "drag_W"):
+            r[key].append(np.array(extras.get(key, np.zeros((self.n, 3))), dtype=float))
 
     def freeze(self) -> Trajectory:
         """The samples as a :class:`Trajectory` of stacked arrays."""
@@ -55,6 +58,7 @@ class TrajectoryLog:
             if rows:
                 out[k] = np.asarray(rows) if k in ("t_s", "leader") else np.stack(rows)
             else:
-                width = 3 if k in ("p_W", "v_W", "w_B", "p_ref_W", "slot_W") else 4
+                width = 3 if k in ("p_W", "v_W", "w_B", "p_ref_W", "slot_W", "wind_W",
+                                   "drag_W") else 4
                 out[k] = np.zeros(empty.get(k, (0, n, width)))
         return Trajectory(**out)

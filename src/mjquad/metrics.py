@@ -56,6 +56,11 @@ def compute(result: Result, built: Any) -> dict[str, Any]:
     t = tr.t_s
     # Altitude step: from the start to the mission altitude; window ends when the mission departs.
     t_end_step = mission.depart_s if mission.length_m > 0 else np.inf
+    wind = getattr(built.task, "_wind", None)
+    if wind is not None and hasattr(wind, "gust_windows") and len(t):
+        first = wind.gust_windows(float(t[-1]))
+        if first:  # the step response is measured before the first gust
+            t_end_step = min(t_end_step, first[0][0])
     win = t < t_end_step
     track = t >= (mission.depart_s if mission.length_m > 0 else 0.0)
     leader_at = tr.leader if len(t) else np.zeros(0, int)
@@ -91,6 +96,7 @@ def compute(result: Result, built: Any) -> dict[str, Any]:
             "formation_error_max_m": (float(form[follower[:, i], i].max())
                                       if follower[:, i].any() else None),
             "altitude": alt,
+            "gusts": _gust_metrics(built, t, err, tr.active[:, i]),
         })
     clearance = None
     running = tr.active
@@ -127,6 +133,55 @@ def compute(result: Result, built: Any) -> dict[str, Any]:
         "drones": drones,
         "events": [dataclasses.asdict(e) for e in result.events],
     }
+
+
+def gust_response(t: np.ndarray, err: np.ndarray, windows, *, band_m: float = 0.05) -> list:
+    """Deviation during each gust and the recovery time after it.
+
+    Args:
+        t: Sample times, (T,) s.
+        err: Distance from the reference, (T,) m.
+        windows: (start_s, end_s, sign) of each gust.
+        band_m: Recovered once the deviation is back within this much of its pre-gust level
+            (mean over the second before the gust) and stays there until the next gust.
+    """
+    out = []
+    for k, (start, end, sign) in enumerate(windows):
+        during = (t >= start) & (t < end)
+        if not during.any():
+            continue
+        before = (t >= start - 1.0) & (t < start)
+        level = float(err[before].mean()) if before.any() else 0.0
+        nxt = windows[k + 1][0] if k + 1 < len(windows) else np.inf
+        after = np.flatnonzero((t >= end) & (t < nxt))
+        recovery = None
+        if after.size:
+            outside = np.flatnonzero(err[after] > level + band_m)
+            if outside.size == 0:
+                recovery = 0.0
+            elif outside[-1] < after.size - 1:
+                recovery = float(t[after[outside[-1] + 1]] - end)
+        out.append({"start_s": float(start), "end_s": float(end), "sign": float(sign),
+                    "rms_deviation_m": _rms(err[during]),
+                    "peak_deviation_m": float(err[(t >= start) & (t < min(nxt, end + 5.0))]
+                                              .max()),
+                    "recovery_time_s": recovery})
+    return out
+
+
+def _gust_metrics(built: Any, t: np.ndarray, err: np.ndarray, active: np.ndarray):
+    wind = getattr(built.task, "_wind", None)
+    if wind is None or not hasattr(wind, "gust_windows") or len(t) == 0:
+        return None
+    complete = [w for w in wind.gust_windows(float(t[-1])) if w[1] <= t[-1] + 1e-9]
+    gusts = gust_response(t, np.where(active, err, np.nan), complete)
+    if not gusts:
+        return None
+    rec = [g["recovery_time_s"] for g in gusts]
+    return {"per_gust": gusts,
+            "rms_deviation_m": _rms(np.array([g["rms_deviation_m"] for g in gusts])),
+            "peak_deviation_m": max(g["peak_deviation_m"] for g in gusts),
+            "max_recovery_time_s": None if None in rec else max(rec)}
 
 
 def _route_metrics(tr, mission, leader_at: np.ndarray, t: np.ndarray) -> dict[str, Any]:

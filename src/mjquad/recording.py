@@ -19,6 +19,7 @@ Entity layout:
     ``world/sensed``: ray hits of the obstacle sensors, at the time of each scan.
     ``world/safety_zone``: the leader's safety zone ring (sub-sampled).
     ``world/manoeuvres/{k}``: each planned half-circle rescue manoeuvre (final plan).
+    ``world/wind``, ``plots/wind_mps/{i}/*``, ``plots/drag_force_n/{i}/*``: wind (when any).
     ``plots/...`` (first :data:`MAX_PLOTTED_DRONES` drones only, to keep files small):
     ``plots/position/{i}/{x,y,z}``, ``plots/reference/{i}/{x,y,z}``: ``Scalars``, m.
     ``plots/rotor_speed_rpm/{i}/{1..4}``: ``Scalars``, RPM.
@@ -113,6 +114,7 @@ def write_rrd(
         _log_plots(rec, result)
         _log_formation(rec, result)
         _log_avoidance(rec, result)
+        _log_wind(rec, result)
         _log_events(rec, result)
         rec.flush()
     finally:
@@ -139,6 +141,7 @@ def _blueprint() -> rrb.Blueprint:
         rrb.TimeSeriesView(origin="plots/altitude_measured", name="measured altitude [m]"),
         rrb.TimeSeriesView(origin="plots/separation_m", name="min separation [m]"),
         rrb.TimeSeriesView(origin="plots/formation_error_m", name="formation error [m]"),
+        rrb.TimeSeriesView(origin="plots/drag_force_n", name="drag force [N]"),
     )
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -365,6 +368,30 @@ def _log_avoidance(rec: rr.RecordingStream, result: Result) -> None:
         rec.log(f"world/manoeuvres/{k}",
                 rr.LineStrips3D([np.column_stack([arc, np.full(len(arc), z)])], radii=0.1,
                                 colors=[[255, 60, 160]]), static=True)
+
+
+def _log_wind(rec: rr.RecordingStream, result: Result) -> None:
+    """Wind vectors at the drones and the drag force time series (only when there is wind)."""
+    tr = result.trajectory
+    if len(tr.t_s) == 0 or not np.any(tr.wind_W):
+        return
+    T, N = tr.p_W.shape[:2]
+    rows = np.arange(0, T, max(1, T // MAX_LINK_ROWS))
+    rec.log("world/wind", rr.Arrows3D.from_fields(colors=[[90, 160, 255]], radii=0.04),
+            static=True)
+    rec.send_columns("world/wind", indexes=[_time(tr.t_s[rows])],
+                     columns=rr.Arrows3D.columns(
+                         origins=tr.p_W[rows].reshape(-1, 3),
+                         vectors=0.5 * tr.wind_W[rows].reshape(-1, 3)).partition(
+                             [N] * len(rows)))
+    for i in range(min(N, MAX_PLOTTED_DRONES)):
+        for k, a in enumerate("xyz"):
+            for name, values in ((f"wind_mps/{i}/{a}", tr.wind_W[:, i, k]),
+                                 (f"drag_force_n/{i}/{a}", tr.drag_W[:, i, k])):
+                path = f"plots/{name}"
+                rec.log(path, rr.SeriesLines(names=name, colors=[_AXIS_RGB[k]]), static=True)
+                rec.send_columns(path, indexes=[_time(tr.t_s)],
+                                 columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
 
 
 def _log_events(rec: rr.RecordingStream, result: Result) -> None:

@@ -68,6 +68,8 @@ class Trajectory:
         slot_W: Ideal formation slot of each drone given the true leader state, (T, N, 3), m
             (the drone's own reference where it has no slot, e.g. a single drone).
         leader: Index of the team's leader at each sample, (T,).
+        wind_W: Wind velocity at each drone, (T, N, 3), m/s.
+        drag_W: Body drag force on each drone, world frame, (T, N, 3), N.
     """
 
     t_s: np.ndarray
@@ -85,6 +87,8 @@ class Trajectory:
     z_meas_m: np.ndarray
     slot_W: np.ndarray
     leader: np.ndarray
+    wind_W: np.ndarray
+    drag_W: np.ndarray
 
     @property
     def n_drones(self) -> int:

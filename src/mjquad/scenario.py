@@ -75,6 +75,7 @@ class Safety:
 class Sensors:
     altitude_noise_std_m: float = 0.0
     gyro_noise_std_radps: float = 0.0
+    gyro_bias_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -207,7 +208,8 @@ _SECTIONS: dict[str, dict[str, Check]] = {
     "safety": {"zone_radius_m": positive, "shield_m": positive, "clearance_m": positive,
                "max_speed_mps": positive, "min_separation_m": positive,
                "max_detour_m": positive},
-    "sensors": {"altitude_noise_std_m": non_negative, "gyro_noise_std_radps": non_negative},
+    "sensors": {"altitude_noise_std_m": non_negative, "gyro_noise_std_radps": non_negative,
+                "gyro_bias_radps": vector(3)},
     "comms": {"latency_s": non_negative, "loss": non_negative, "timeout_s": positive},
     "wind": {"kind": one_of(WIND_KINDS), "speed_mps": non_negative, "direction": vector((2, 3)),
              "period_s": positive, "duration_s": positive},
@@ -335,7 +337,8 @@ def from_dict(raw: dict[str, Any], *, source: str = "<memory>",
         mission=mission,
         obstacles=tuple(obstacles),
         safety=Safety(**{k: float(v) for k, v in s["safety"].items()}),
-        sensors=Sensors(**{k: float(v) for k, v in s["sensors"].items()}),
+        sensors=Sensors(**{k: (floats(v) if isinstance(v, list) else float(v))
+                           for k, v in s["sensors"].items()}),
         wind=wind,
         comms=Comms(**{k: float(v) for k, v in s["comms"].items()}),
         failures=tuple(Failure(t["drone"], float(t["at_s"])) for t in tables["failures"]),

@@ -24,10 +24,11 @@ from mjquad.mission import Mission
 from mjquad.result import Result
 from mjquad.scenario import Scenario, ScenarioError
 from mjquad.sensing import RayFan
+from mjquad.sensors import SensorSuite
 from mjquad.task import DivergenceError, TeamTask
 from mjquad.team import TeamState, quat_from_euler_zyx
 from mjquad.vehicle import VehicleParams
-from mjquad.wind import ConstantWind, GustWind
+from mjquad.wind import ConstantWind, DrydenTurbulence, GustWind
 
 
 class UnsupportedError(ScenarioError):
@@ -52,10 +53,6 @@ def _unsupported(sc: Scenario) -> None:
     def fail(key: str, value: object, what: str) -> None:
         raise UnsupportedError(f"{sc.source}: {key} = {value!r}: {what} is not available in "
                                "this version of mjquad")
-    if sc.sensors.altitude_noise_std_m or sc.sensors.gyro_noise_std_radps:
-        fail("sensors", sc.sensors, "sensor noise")
-    if sc.wind.kind == "turbulence":
-        fail("wind.kind", sc.wind.kind, "Dryden turbulence")
 
 
 def initial_slots_B(sc: Scenario) -> np.ndarray:
@@ -195,13 +192,23 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
         wind = ConstantWind(w.speed_mps, w.direction)
     elif w.kind == "gusts":
         wind = GustWind(w.speed_mps, w.direction, period_s=w.period_s, duration_s=w.duration_s)
+    elif w.kind == "turbulence":
+        wind = DrydenTurbulence(w.speed_mps, w.direction, altitude_m=m.altitude_m)
+    se = sc.sensors
+    sensors = None
+    if se.altitude_noise_std_m or se.gyro_noise_std_radps or any(se.gyro_bias_radps):
+        def sensors(n: int, rng: np.random.Generator) -> SensorSuite:
+            return SensorSuite(n, control_dt_s=ph.control_timestep_s,
+                               altitude_noise_std_m=se.altitude_noise_std_m,
+                               gyro_noise_std_radps=se.gyro_noise_std_radps,
+                               gyro_bias_radps=se.gyro_bias_radps, rng=rng)
 
     task = TeamTask(
         arena, control_timestep_s=ph.control_timestep_s, reference=reference,
         initial_state=initial, controller=None,
         controller_factory=lambda params: make_controller(kind, gains_name, params),
         aero=aero_factory, wind=wind, failures=[(f.drone, f.at_s) for f in sc.failures],
-        seed=sc.seed if seed is None else seed, sensor=sensor,
+        seed=sc.seed if seed is None else seed, sensor=sensor, sensors=sensors,
     )
     env = composer.Environment(
         # Half a control step below the duration, so float round-off cannot add a step.

@@ -58,6 +58,7 @@ class TeamTask(composer.Task):
         initial_rotor_rpm: float | str = 0.0,
         seed: int = 0,
         sensor=None,
+        sensors=None,
     ) -> None:
         """Creates the task.
 
@@ -79,6 +80,8 @@ class TeamTask(composer.Task):
                 composer's own ``random_state`` is not used.
             sensor: Obstacle sensor (:class:`mjquad.sensing.RayFan`) whose hits go to the
                 reference source's ``sense``; None for none.
+            sensors: Builds the controllers' sensors from (n, rng)
+                (:class:`mjquad.sensors.SensorSuite`); None for perfect measurements.
         """
         self._arena = arena
         physics_dt = arena.mjcf_model.option.timestep
@@ -94,6 +97,8 @@ class TeamTask(composer.Task):
         self._initial_rpm = initial_rotor_rpm
         self._seed = seed
         self._sensor = sensor
+        self._sensors_factory = sensors
+        self.sensors = None
         self.sensed: list[tuple[float, np.ndarray]] = []
         self.params: VehicleParams | None = None
         self.log: TrajectoryLog | None = None
@@ -149,6 +154,11 @@ class TeamTask(composer.Task):
         self.view.set_state(physics, self._initial)
         self.active = np.ones(n, dtype=bool)
         self.rng = np.random.default_rng(self._seed)
+        if self._sensors_factory is not None:
+            self.sensors = self._sensors_factory(n, self.rng.spawn(1)[0])
+            self.sensors.reset(self._initial)
+        if self._wind is not None and hasattr(self._wind, "reset"):
+            self._wind.reset(self.rng.spawn(1)[0], n)
         self._rich_reference = hasattr(self._reference, "reset")
         if self._rich_reference:
             self._reference.reset(self.rng.spawn(1)[0], self._initial)
@@ -170,6 +180,8 @@ class TeamTask(composer.Task):
         self._apply_failures(t)
         state = self.view.state(physics)
         meas = self._measure(state)
+        if self._wind is not None and hasattr(self._wind, "step"):
+            self._wind.step(self.control_timestep, state.v_W)
         if self._sensor is not None and self._sensor.due():
             hits = self._sensor.scan(physics, state.p_W, self.view.body_ids, self.active)
             self._reference.sense(hits)
@@ -236,6 +248,11 @@ class TeamTask(composer.Task):
         if self.status == "completed" and getattr(self._reference, "status", "ok") == "blocked":
             self._end("blocked", self._reference.message, t, -1)
         extras = self._reference.telemetry() if hasattr(self._reference, "telemetry") else {}
+        extras["wind_W"] = (self._wind(t, state.p_W) if self._wind is not None
+                            else np.zeros((self.view.n, 3)))
+        drag = next((c for c in self.aero if getattr(c, "last_force_B", None) is not None), None)
+        extras["drag_W"] = (np.einsum("nij,nj->ni", self.view.rotation(physics), drag.last_force_B)
+                            if drag is not None else np.zeros((self.view.n, 3)))
         self.log.append(t, state, self._ref, self._u, self.rotors, self._thrust, self.active,
                         self._meas.p_W[:, 2], extras)
 
@@ -258,6 +275,8 @@ class TeamTask(composer.Task):
         return np.concatenate([s.p_W, s.q_WB, s.v_W, s.w_B], axis=1)
 
     def _measure(self, state: TeamState) -> Measurement:
+        if self.sensors is not None:
+            return self.sensors.measure(state, self.rotors.speed_rpm)
         rpy = euler_zyx(state.q_WB)
         return Measurement(state.p_W, state.v_W, rpy, euler_rates(rpy, state.w_B), state.w_B,
                            self.rotors.speed_rpm.copy())
