@@ -41,7 +41,9 @@ class Link:
     Attributes (the receivers' views, row = receiver, column = sender):
         stamp_s: Send time of the newest message received, (N, N); -inf before any.
         p_W, v_W: Sender position and velocity in that message, (N, N, 3).
-        payload: The sender's last received payload object (e.g. the leader's slot table).
+    A payload object (e.g. the leader's slot table) is kept once per sender and send time, and
+    :meth:`payload_of` finds the one a receiver last got; nothing is copied per link, so the
+    cost per step is O(N^2) numpy plus O(N) Python.
     """
 
     def __init__(self, n: int, config: LinkConfig, control_dt_s: float,
@@ -54,7 +56,8 @@ class Link:
         self.stamp_s = np.full((n, n), -np.inf)
         self.p_W = np.zeros((n, n, 3))
         self.v_W = np.zeros((n, n, 3))
-        self.payload: list[list] = [[None] * n for _ in range(n)]
+        self._history: list[dict[float, object]] = [{} for _ in range(n)]
+        self._keep = self.delay_steps + int(np.ceil(config.timeout_s / control_dt_s)) + 2
 
     def broadcast(self, t_s: float, p_W: np.ndarray, v_W: np.ndarray, sending: np.ndarray,
                   payloads: list) -> None:
@@ -72,19 +75,32 @@ class Link:
             if self.config.loss > 0:
                 ok &= self.rng.random((self.n, self.n)) >= self.config.loss
             np.fill_diagonal(ok, False)
-            r, s = np.nonzero(ok)
-            self.stamp_s[r, s] = t
-            self.p_W[r, s] = p[s]
-            self.v_W[r, s] = v[s]
-            for ri, si in zip(r.tolist(), s.tolist(), strict=True):
-                self.payload[ri][si] = payloads[si]
+            self.stamp_s[ok] = t
+            mask = ok[:, :, None]
+            np.copyto(self.p_W, np.broadcast_to(p[None], self.p_W.shape), where=mask)
+            np.copyto(self.v_W, np.broadcast_to(v[None], self.v_W.shape), where=mask)
+            for si in np.flatnonzero(sending):
+                if payloads[si] is not None:
+                    self._remember(int(si), t, payloads[si])
+
+    def _remember(self, sender: int, t_s: float, payload: object) -> None:
+        h = self._history[sender]
+        h[t_s] = payload
+        while len(h) > self._keep:  # older messages are past every receiver's timeout
+            del h[next(iter(h))]
+
+    def payload_of(self, receiver: int, sender: int) -> object | None:
+        """The payload of the newest message ``receiver`` has from ``sender`` (None if none)."""
+        return self._history[sender].get(float(self.stamp_s[receiver, sender]))
 
     def prime(self, t_s: float, p_W: np.ndarray, v_W: np.ndarray, payloads: list) -> None:
         """Pre-flight handshake: every member knows every other's start state at ``t_s``."""
         self.stamp_s[:] = t_s
         self.p_W[:] = p_W[None, :, :]
         self.v_W[:] = v_W[None, :, :]
-        self.payload = [list(payloads) for _ in range(self.n)]
+        for k in range(self.n):
+            if payloads[k] is not None:
+                self._remember(k, t_s, payloads[k])
 
     def hear_self(self, t_s: float, p_W: np.ndarray, v_W: np.ndarray, payloads: list) -> None:
         """Each member's own entry in its view: its current state, no delay."""
@@ -93,7 +109,8 @@ class Link:
         self.p_W[i, i] = p_W
         self.v_W[i, i] = v_W
         for k in range(self.n):
-            self.payload[k][k] = payloads[k]
+            if payloads[k] is not None:
+                self._remember(k, t_s, payloads[k])
 
     def alive(self, t_s: float) -> np.ndarray:
         """(N, N) bool: receiver row believes sender column is alive (heard within timeout)."""

@@ -84,6 +84,41 @@ class SlotTable:
         return (self.new_B[drone] - self.old_B[drone]) * float(fm.min_jerk_rate(
             (t_s - self.t0_s) / span)) / span
 
+    def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(has_slot (n,), old (n, 3), new (n, 3)) for vectorised use; cached."""
+        cached = getattr(self, "_arrays", None)
+        if cached is None or len(cached[0]) != n:
+            has = np.zeros(n, dtype=bool)
+            old, new = np.zeros((n, 3)), np.zeros((n, 3))
+            for j, o in self.new_B.items():
+                has[j], new[j], old[j] = True, o, self.old_B[j]
+            cached = (has, old, new)
+            self._arrays = cached
+            both = np.concatenate([old[has], new[has]])
+            self._half_width = float(np.abs(both[:, 1]).max()) if len(both) else 0.0
+            self._reach = float(np.linalg.norm(new[has][:, :2], axis=1).max()) if has.any() \
+                else 0.0
+        return cached
+
+    def half_width(self, n: int) -> float:
+        """Largest lateral slot offset during the transition, m."""
+        self.arrays(n)
+        return self._half_width
+
+    def reach(self, n: int) -> float:
+        """Largest horizontal distance of a target slot from the leader's, m."""
+        self.arrays(n)
+        return self._reach
+
+    def blend(self, t_s: float) -> tuple[float, float]:
+        """(s, ds/dt) of the transition at ``t_s``."""
+        span = self.t1_s - self.t0_s
+        if span <= 0:
+            return 1.0, 0.0
+        x = (t_s - self.t0_s) / span
+        rate = float(fm.min_jerk_rate(x)) / span if 0.0 <= x <= 1.0 else 0.0
+        return float(fm.min_jerk(x)), rate
+
 
 @dataclass(frozen=True)
 class LeaderMsg:
@@ -170,8 +205,11 @@ class LeaderFollower:
     def __call__(self, t: float, state: TeamState, active: np.ndarray) -> Reference:
         p, v = state.p_W, state.v_W
         link = self.link
-        payloads = [Broadcast(self.messages.get(i) if self.believed_leader[i] == i else None,
-                              self.hits[i]) for i in range(self.n)]
+        leading = self.believed_leader == np.arange(self.n)
+        payloads: list[Broadcast | None] = [None] * self.n
+        for i in set(np.flatnonzero(leading).tolist()) | {
+                k for k, h in enumerate(self.hits) if h is not None}:
+            payloads[i] = Broadcast(self.messages.get(i) if leading[i] else None, self.hits[i])
         self.hits = [None] * self.n
         link.broadcast(t, p, v, active, payloads)
         link.deliver()
@@ -184,7 +222,7 @@ class LeaderFollower:
         lead_ref = self.mission.leader(t)
         aim = self.carrot.copy()
         v_ff = np.zeros((self.n, 3))
-        for i in np.flatnonzero(active):
+        for i in np.flatnonzero(active & (leaders == np.arange(self.n))):
             L = int(leaders[i])
             if L == i:
                 table = self._lead(t, i, alive[i], lead_ref.p_W[0], lead_ref.v_W[0])
@@ -195,28 +233,50 @@ class LeaderFollower:
                 self.messages[i] = LeaderMsg(t, table, self.heading, aim[i].copy(),
                                              v_ff[i].copy(), self.turn_rate)
                 continue
-            heard = link.payload[i][L]
-            msg = None if heard is None else heard.lead
-            off = None if msg is None else msg.table.offset_B(i, t)
-            if off is None:  # no slot from this leader yet: keep going as before
-                v_ff[i] = self.v_last[i]
-                continue
-            self.last_table[i] = msg.table
-            r_L = msg.ref_p_W + msg.ref_v_W * (t - msg.t_s)
-            rel = off - msg.table.offset_B(L, t)  # slot relative to the leader, leader frame
-            rel_W = fm.rotate(rel[None], msg.heading_rad)[0]
-            aim[i] = r_L + rel_W
-            aim[i, 2] = lead_ref.p_W[0, 2] + off[2]
-            # Velocity matching: the leader's velocity, plus the slot's own motion (transition
-            # blend and the turning of the formation frame).
-            rel_rate = msg.table.offset_rate_B(i, t) - msg.table.offset_rate_B(L, t)
-            v_ff[i] = (msg.ref_v_W + fm.rotate(rel_rate[None], msg.heading_rad)[0]
-                       + msg.turn_rate_radps * np.array([-rel_W[1], rel_W[0], 0.0]))
+        self._follow(t, leaders, active, aim, v_ff, lead_ref.p_W[0, 2])
         self.v_last = v_ff.copy()
         ref_v = self._move_carrots(aim, v_ff, alive, active)
         self._ideal_slots(t, state, active)
         yaw = np.full(self.n, lead_ref.yaw_rad[0])
         return Reference(self.carrot.copy(), ref_v, np.zeros((self.n, 3)), yaw)
+
+    def _follow(self, t: float, leaders: np.ndarray, active: np.ndarray, aim: np.ndarray,
+                v_ff: np.ndarray, altitude_m: float) -> None:
+        """Followers' aims and feed-forward velocities, vectorised over those that share a
+        leader and the same message from it (normally all of them)."""
+        ids = np.arange(self.n)
+        follower = active & (leaders != ids)
+        if not follower.any():
+            return
+        stamps = self.link.stamp_s[ids, leaders]
+        keys = {(int(leaders[i]), float(stamps[i])) for i in np.flatnonzero(follower)}
+        for L, stamp in keys:
+            group = np.flatnonzero(follower & (leaders == L) & (stamps == stamp))
+            heard = self.link.payload_of(int(group[0]), L)
+            msg = None if heard is None else heard.lead
+            if msg is None:  # no slot from this leader yet: keep going as before
+                v_ff[group] = self.v_last[group]
+                continue
+            has, old, new = msg.table.arrays(self.n)
+            s, s_dot = msg.table.blend(t)
+            with_slot = group[has[group]]
+            v_ff[group[~has[group]]] = self.v_last[group[~has[group]]]
+            if with_slot.size == 0:
+                continue
+            for i in with_slot:
+                self.last_table[i] = msg.table
+            off = (1.0 - s) * old[with_slot] + s * new[with_slot]
+            off_L = (1.0 - s) * old[L] + s * new[L]
+            rel_W = fm.rotate(off - off_L, msg.heading_rad)  # slot relative to the leader
+            r_L = msg.ref_p_W + msg.ref_v_W * (t - msg.t_s)
+            aim[with_slot] = r_L + rel_W
+            aim[with_slot, 2] = altitude_m + off[:, 2]
+            # Velocity matching: the leader's velocity, plus the slot's own motion (transition
+            # blend and the turning of the formation frame).
+            rel_rate = s_dot * ((new[with_slot] - old[with_slot]) - (new[L] - old[L]))
+            spin = np.column_stack([-rel_W[:, 1], rel_W[:, 0], np.zeros(len(with_slot))])
+            v_ff[with_slot] = (msg.ref_v_W + fm.rotate(rel_rate, msg.heading_rad)
+                               + msg.turn_rate_radps * spin)
 
     def sense(self, hits: list[np.ndarray]) -> None:
         """This step's ray hits of each member (broadcast with its next message)."""
@@ -243,20 +303,18 @@ class LeaderFollower:
         if running.size == 0:
             return
         L = int(leaders[running[0]])
-        own = self.link.payload[L][L]
+        own = self.link.payload_of(L, L)
         if own is not None and own.hits is not None:
             self.mission.observe(own.hits)
         for j in np.flatnonzero(alive[L]):
-            heard = self.link.payload[L][j]
+            heard = self.link.payload_of(L, j)
             stamp = self.link.stamp_s[L, j]
             if j != L and heard is not None and heard.hits is not None \
                     and stamp > self._consumed[L, j]:
                 self.mission.observe(heard.hits)
                 self._consumed[L, j] = stamp
         table = self.tables.get(L)
-        half = 0.0
-        if table is not None:
-            half = max(abs(float(o[1])) for o in [*table.new_B.values(), *table.old_B.values()])
+        half = 0.0 if table is None else table.half_width(self.n)
         self.mission.advance(t, self.dt, self.link.p_W[L][alive[L]], half)
 
     def telemetry(self) -> dict[str, np.ndarray]:
@@ -357,9 +415,7 @@ class LeaderFollower:
             target = float(np.arctan2(v[1], v[0]))
         if previous is None:
             return target
-        reach = 1.0
-        if table is not None:
-            reach = max(1.0, max(float(np.linalg.norm(o[:2])) for o in table.new_B.values()))
+        reach = 1.0 if table is None else max(1.0, table.reach(self.n))
         spare = max(0.0, 0.8 * self.plan.max_speed_mps - speed)
         limit = min(self.plan.turn_rate_radps, spare / reach) * self.dt
         step = (target - previous + np.pi) % (2 * np.pi) - np.pi
@@ -379,13 +435,16 @@ class LeaderFollower:
         heard_p = self.link.p_W  # (N, N, 3): row i's view of everyone
         own = heard_p[np.arange(self.n), np.arange(self.n)]
         d_vec = own[:, None, :] - heard_p
-        d = np.linalg.norm(d_vec, axis=-1)
+        d2 = np.einsum("ijk,ijk->ij", d_vec, d_vec)
         r = self.plan.separation_m
-        close = alive & (d < r) & (d > 1e-9)
-        np.fill_diagonal(close, False)
-        push = np.where(close, (r - d) / r, 0.0)[..., None] * d_vec / np.maximum(d, 1e-9)[..., None]
-        v_sep = self.k_sep * self.plan.max_speed_mps * push.sum(axis=1)
-        v_sep[:, 2] = 0.0
+        close = alive & (d2 < r * r) & (d2 > 1e-18)
+        v_sep = np.zeros((self.n, 3))
+        if close.any():
+            i, j = np.nonzero(close)
+            d = np.sqrt(d2[i, j])
+            push = ((r - d) / (r * d))[:, None] * d_vec[i, j]
+            np.add.at(v_sep, i, self.k_sep * self.plan.max_speed_mps * push)
+            v_sep[:, 2] = 0.0
         v_cmd = v_ff + self.k_pull * (aim - self.carrot) + v_sep
         v_cmd[:, 2] = 0.0
         speed = np.linalg.norm(v_cmd[:, :2], axis=1)
@@ -405,10 +464,9 @@ class LeaderFollower:
         transitions stay short and non-crossing; with no table, the lowest index it hears.
         """
         out = self.believed_leader.copy()
-        for i in np.flatnonzero(active):
+        lost = active & ~alive[np.arange(self.n), out]
+        for i in np.flatnonzero(lost):
             L = int(out[i])
-            if alive[i, L]:
-                continue
             table = self.last_table[i]
             candidates = [j for j in range(self.n) if alive[i, j] and j != L]
             if table is not None:
@@ -439,12 +497,9 @@ class LeaderFollower:
         self.slot_W = state.p_W.copy()
         if msg is None:
             return
-        table = msg.table
-        z = self.mission.leader(t).p_W[0, 2]
-        lead_off = table.offset_B(L, t)
-        for j in table.members:
-            off = table.offset_B(j, t)
-            if off is not None and active[j] and j != L:
-                rel = off - lead_off
-                self.slot_W[j] = state.p_W[L] + fm.rotate(rel[None], msg.heading_rad)[0]
-                self.slot_W[j, 2] = z + off[2]
+        has, old, new = msg.table.arrays(self.n)
+        s, _ = msg.table.blend(t)
+        off = (1.0 - s) * old + s * new
+        mates = np.flatnonzero(has & active & (np.arange(self.n) != L))
+        self.slot_W[mates] = state.p_W[L] + fm.rotate(off[mates] - off[L], msg.heading_rad)
+        self.slot_W[mates, 2] = self.mission.leader(t).p_W[0, 2] + off[mates, 2]
