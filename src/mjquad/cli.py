@@ -41,6 +41,16 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--png", type=Path, help="figure path (default runs/compare_<name>.png)")
     c.add_argument("--metrics", type=Path, help="JSON with every run's metrics "
                    "(default runs/compare_<name>.json)")
+    t = sub.add_parser("tune", help="tune gains: Nelder-Mead, then evolution (seed Table 4)")
+    t.add_argument("--controller", choices=("pid", "backstepping"), required=True)
+    t.add_argument("--loop", choices=("altitude", "attitude", "position", "all"),
+                   default="all")
+    t.add_argument("--budget", choices=("paper", "quick"), default="quick",
+                   help="paper: 200 simplex evaluations, population 200, 800 generations")
+    t.add_argument("--gains", default="default", help="preset or file to start from")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", type=Path, help="gain file to write "
+                   "(default runs/<controller>_tuned_<loop>.toml)")
     f = sub.add_parser("fit-thrust", help="fit the thrust-RPM polynomial to Table 2")
     f.add_argument("--table", type=Path, help="CSV with columns rpm,thrust_n "
                    "(default: the seed's Table 2)")
@@ -60,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
             return _simulate(args)
         if args.command == "compare":
             return _compare(args)
+        if args.command == "tune":
+            return _tune(args)
         if args.command == "fit-thrust":
             return _fit_thrust(args)
         if args.command == "scenarios":
@@ -157,6 +169,63 @@ def _compare(args: argparse.Namespace) -> int:
     print(f"wrote {mjson}")
     print(f"wrote {png}")
     return EXIT_OK if all(r.status == "completed" for r in results) else EXIT_RUN_FAILED
+
+
+def _tune(args: argparse.Namespace) -> int:
+    import time
+
+    from mjquad import gains as gains_mod
+    from mjquad import tuning
+
+    if args.seed < 0:
+        raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
+    base = gains_mod.load(args.controller, args.gains)
+    out = args.out or Path("runs") / f"{args.controller}_tuned_{args.loop}.toml"
+    if out.exists() and out.is_dir():
+        raise ValueError(f"--out = {out}: is a directory, expected a file path")
+    ev = tuning.Evaluator(args.controller, args.loop, base)
+    before_metrics = ev.step_metrics(base)
+    t0 = time.perf_counter()
+
+    def progress(stage: str, k: int, best: float, median: float) -> None:
+        total = tuning.BUDGETS[args.budget]["generations"]
+        if stage == "simplex":
+            print(f"simplex: {k} evaluations, cost {best:.4f}", flush=True)
+            return
+        filled = int(30 * k / total)
+        print(f"\rgeneration {k:>4}/{total} [{'#' * filled}{'.' * (30 - filled)}] "
+              f"best {best:.4f} median {median:.4f} ({time.perf_counter() - t0:.0f} s)",
+              end="" if k < total else "\n", flush=True)
+
+    res = tuning.tune(ev, budget=args.budget, seed=args.seed, progress=progress)
+    wall = time.perf_counter() - t0
+    if res.interrupted:
+        print("\ninterrupted: keeping the best gains so far")
+    after_metrics = ev.step_metrics(res.gains)
+    print(f"{'':<10}{'cost':>9}{'mse':>9}{'overshoot':>11}{'unstable':>10}")
+    for name, c, terms in (("before", res.before_cost, res.before_terms),
+                           ("after", res.after_cost, res.after_terms)):
+        print(f"{name:<10}{c:>9.4f}{terms['mse']:>9.4f}{terms['overshoot']:>11.4f}"
+              f"{terms['unstable']:>10.1f}")
+    for test in ev.tests:
+        for name, m in (("before", before_metrics[test]), ("after", after_metrics[test])):
+            def f(v):
+                return "n/a" if v is None else f"{v:.3f}"
+            print(f"{test:<9}{name:<7} rise {f(m['rise_time_s'])} s, overshoot "
+                  f"{f(m['overshoot_pct'])} %, settling {f(m['settling_time_s'])} s, "
+                  f"mse {f(m['mse'])}")
+    rate = res.evaluations / wall if wall > 0 else float("nan")
+    header = (f"Tuned by `mjquad tune --controller {args.controller} --loop {args.loop} "
+              f"--budget {args.budget} --seed {args.seed}` from '{args.gains}'.\n"
+              f"Cost {res.before_cost:.4f} -> {res.after_cost:.4f} (simplex "
+              f"{res.simplex_cost:.4f}); {res.evaluations} evaluations, {res.generations} "
+              f"generations in {wall:.0f} s ({rate:.0f} evaluations/s)"
+              + (", interrupted." if res.interrupted else "."))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(gains_mod.dump(args.controller, res.gains, header))
+    print(f"{res.evaluations} evaluations in {wall:.1f} s ({rate:.0f}/s)")
+    print(f"wrote {out}")
+    return EXIT_OK
 
 
 def _fit_thrust(args: argparse.Namespace) -> int:

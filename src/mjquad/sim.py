@@ -103,6 +103,15 @@ def hull_radius_m(model: mujoco.MjModel, body_id: int) -> float:
     return r
 
 
+def make_batched_controller(kind: str, rows: list, params: VehicleParams) -> Controller:
+    """A controller with one gain set per drone (rows), for batched tuning."""
+    if kind == "pid":
+        return PIDController(params, rows)
+    if kind == "backstepping":
+        return BacksteppingController(params, rows)
+    raise UnsupportedError(f"controller {kind!r} is not available in this version of mjquad")
+
+
 def make_controller(kind: str, gains_name: str, params: VehicleParams) -> Controller:
     """The named controller with the named gains."""
     if kind == "pid":

@@ -59,6 +59,7 @@ class TeamTask(composer.Task):
         seed: int = 0,
         sensor=None,
         sensors=None,
+        end_on_crash: bool = True,
     ) -> None:
         """Creates the task.
 
@@ -82,6 +83,8 @@ class TeamTask(composer.Task):
                 reference source's ``sense``; None for none.
             sensors: Builds the controllers' sensors from (n, rng)
                 (:class:`mjquad.sensors.SensorSuite`); None for perfect measurements.
+            end_on_crash: End the episode when a drone crashes (else cut that drone's motors
+                and go on: batched tuning, where each drone is a separate candidate).
         """
         self._arena = arena
         physics_dt = arena.mjcf_model.option.timestep
@@ -98,6 +101,8 @@ class TeamTask(composer.Task):
         self._seed = seed
         self._sensor = sensor
         self._sensors_factory = sensors
+        self._end_on_crash = end_on_crash
+        self.crashed: set[int] = set()
         self.sensors = None
         self.sensed: list[tuple[float, np.ndarray]] = []
         self.params: VehicleParams | None = None
@@ -165,6 +170,7 @@ class TeamTask(composer.Task):
         self._pending_failures = sorted(self._failures, key=lambda f: f[1])
         self.events = []
         self.sensed = []
+        self.crashed = set()
         self.status, self.message = "completed", ""
         self.log = TrajectoryLog(n)
         self._geom_drone = np.full(physics.model.ngeom, -1)
@@ -317,6 +323,12 @@ class TeamTask(composer.Task):
         speed = np.linalg.norm(state.v_W[on_floor], axis=1)
         cos_tilt = quat_to_rotmat(state.q_WB[on_floor])[:, 2, 2]
         bad = (speed > self._crash_speed) | (cos_tilt < 0.5)
+        if bad.any() and not self._end_on_crash:
+            for d in on_floor[bad]:
+                self.crashed.add(int(d))
+                self.active[d] = False
+                self.events.append(Event(t, "crashed", int(d), f"drone {d} hit the floor"))
+            return
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
             tilt = float(np.degrees(np.arccos(np.clip(cos_tilt[k], -1, 1))))

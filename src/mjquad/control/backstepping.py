@@ -24,6 +24,7 @@ with its Omega_r = -H).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,20 +92,31 @@ class BacksteppingController:
 
     name = "backstepping"
 
-    def __init__(self, params: VehicleParams, gains: BacksteppingGains) -> None:
+    def __init__(self, params: VehicleParams,
+                 gains: BacksteppingGains | Sequence[BacksteppingGains]) -> None:
+        """Creates the controller.
+
+        Args:
+            params: Vehicle parameters.
+            gains: One gain set for every drone, or one per drone (batched tuning).
+        """
+        rows = [gains] if isinstance(gains, BacksteppingGains) else list(gains)
+        if len({g.variant for g in rows}) != 1:
+            raise ValueError("all rows of a batched backstepping must use the same variant")
         self.params = params
-        self.gains = gains
+        self.gains = rows[0]
         I = np.asarray(params.inertia_kgm2, float)
         Ixx, Iyy, Izz = I
         self.inertia = I
         self.a = np.array([(Iyy - Izz) / Ixx, (Izz - Ixx) / Iyy, (Ixx - Iyy) / Izz])
-        al = np.asarray(gains.alpha, float)
-        self.att_a, self.att_b = al[[0, 2, 4]], al[[1, 3, 5]]
-        a7, a8 = al[6], al[7]
-        a9, a10, a11, a12 = al[8:12]
-        self.pos_a = np.array([a9, a11, a7])
-        self.pos_b = np.array([a10, a12, a8])
-        self.kp_int, self.ki_int, self.kd_int = gains.integral_pid()
+        al = np.array([g.alpha for g in rows], dtype=float)  # (rows, 12)
+        self.att_a, self.att_b = al[:, [0, 2, 4]], al[:, [1, 3, 5]]
+        self.pos_a = al[:, [8, 10, 6]]
+        self.pos_b = al[:, [9, 11, 7]]
+        pid = [g.integral_pid() for g in rows]
+        self.kp_int, self.ki_int, self.kd_int = (np.array([p[k] for p in pid]) for k in range(3))
+        self.max_tilt = np.array([g.max_tilt_rad for g in rows])
+        self.int_limit = np.array([[g.int_limit_rad_s] for g in rows])
         # Rotor momentum per RPM of each rotor: Jr s_i, in N m s / RPM.
         self.h_per_rpm = params.rotor_inertia_kgm2 * RPM_TO_RADPS * params.spin
         self.reset(0)
@@ -118,7 +130,7 @@ class BacksteppingController:
         zb = meas.v_W - ref.v_W - self.pos_a * za
         acc = ref.a_W + za - self.pos_a * (zb + self.pos_a * za) - self.pos_b * zb
         f_z, phi_d, theta_d = desired_attitude(acc, ref.yaw_rad, self.params,
-                                               max_tilt_rad=self.gains.max_tilt_rad)
+                                               max_tilt_rad=self.max_tilt)
         u = np.empty((za.shape[0], 4))
         u[:, 0] = collective_thrust(f_z, meas.rpy_rad)
         rpy_d = np.stack([phi_d, theta_d, ref.yaw_rad], axis=1)
@@ -145,8 +157,7 @@ class BacksteppingController:
             v = z1 - self.att_a * (z2 + self.att_a * z1) - self.att_b * z2
         else:
             self.integral += e * dt_s
-            lim = self.gains.int_limit_rad_s
-            np.clip(self.integral, -lim, lim, out=self.integral)
+            np.clip(self.integral, -self.int_limit, self.int_limit, out=self.integral)
             v = self.kp_int * e + self.ki_int * self.integral - self.kd_int * xd
         return self.inertia * (v - f)
 

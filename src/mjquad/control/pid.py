@@ -18,6 +18,7 @@ integrals are clamped to their limits.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,39 +88,52 @@ class PIDController:
 
     name = "pid"
 
-    def __init__(self, params: VehicleParams, gains: PIDGains) -> None:
+    def __init__(self, params: VehicleParams, gains: PIDGains | Sequence[PIDGains]) -> None:
+        """Creates the controller.
+
+        Args:
+            params: Vehicle parameters.
+            gains: One gain set for every drone, or one per drone (batched tuning).
+        """
+        rows = [gains] if isinstance(gains, PIDGains) else list(gains)
+        if len({g.reading for g in rows}) != 1:
+            raise ValueError("all rows of a batched PID must use the same reading")
         self.params = params
-        self.gains = gains
+        self.gains = rows[0]
         Ixx, Iyy, Izz = params.inertia_kgm2
         l = params.arm_length_m
         # The seed's b (l inside for roll and pitch) and a coefficients (model.md section 3).
         self.b = np.array([l / Ixx, l / Iyy, 1.0 / Izz])
         self.a = np.array([(Iyy - Izz) / Ixx, (Izz - Ixx) / Iyy, (Ixx - Iyy) / Izz])
         scale = np.array([l, l, 1.0])  # seed units -> moments in N m
-        K = np.asarray(gains.K, float)
+
+        def col(*names: str) -> np.ndarray:  # (rows, len(names))
+            return np.array([[getattr(g, n) for n in names] for g in rows], dtype=float)
+
+        K = np.array([g.K for g in rows], dtype=float)
         # U = c_rate x_dot + c_coupling (x_dot_j x_dot_k) + c_angle (x_d - x), per axis.
-        self.c_rate = scale * (K / self.b if gains.reading == "eq64" else K)
+        self.c_rate = scale * (K / self.b if self.gains.reading == "eq64" else K)
         self.c_coupling = -scale * self.a / self.b
-        self.c_angle = scale * np.asarray(gains.W, float)
-        self.kp = np.array([gains.xy_kp, gains.xy_kp, gains.z_kp])
-        self.kd = np.array([gains.xy_kd, gains.xy_kd, gains.z_kd])
-        self.ki = np.array([gains.xy_ki, gains.xy_ki, gains.z_ki])
-        self.int_limit = np.array([gains.xy_int_limit_m_s, gains.xy_int_limit_m_s,
-                                   gains.z_int_limit_m_s])
+        self.c_angle = scale * np.array([g.W for g in rows], dtype=float)
+        self.kp = col("xy_kp", "xy_kp", "z_kp")
+        self.kd = col("xy_kd", "xy_kd", "z_kd")
+        self.ki = col("xy_ki", "xy_ki", "z_ki")
+        self.int_limit = col("xy_int_limit_m_s", "xy_int_limit_m_s", "z_int_limit_m_s")
+        self.int_band = col("int_band_m")
+        self.max_tilt = col("max_tilt_rad")[:, 0]
         self.reset(0)
 
     def reset(self, n_drones: int) -> None:
         self.integral = np.zeros((n_drones, 3))  # int (p_ref - p) dt per axis, m s
 
     def compute(self, meas: Measurement, ref: Reference, dt_s: float) -> np.ndarray:
-        g = self.gains
         e_p = ref.p_W - meas.p_W
         e_v = ref.v_W - meas.v_W
-        self.integral += np.where(np.abs(e_p) < g.int_band_m, e_p, 0.0) * dt_s
+        self.integral += np.where(np.abs(e_p) < self.int_band, e_p, 0.0) * dt_s
         np.clip(self.integral, -self.int_limit, self.int_limit, out=self.integral)
         a = ref.a_W + self.kp * e_p + self.kd * e_v + self.ki * self.integral
         f_z, phi_d, theta_d = desired_attitude(a, ref.yaw_rad, self.params,
-                                               max_tilt_rad=g.max_tilt_rad)
+                                               max_tilt_rad=self.max_tilt)
         u = np.empty((e_p.shape[0], 4))
         u[:, 0] = collective_thrust(f_z, meas.rpy_rad)
         u[:, 1:] = self.attitude(meas, np.stack([phi_d, theta_d, ref.yaw_rad], axis=1))

@@ -1,0 +1,50 @@
+"""Tuning throughput: evaluations per second of batched step-response rollouts.
+
+Evaluates generations of 200 candidates (the seed's population) for each loop, after one
+warm-up generation that compiles the world, and extrapolates the paper's budget of 800
+generations. Also prints the bare ``mj_step`` rate of the same compiled world, measured in
+the same run. Usage: ``python benchmarks/bench_tuning.py [--controller pid] [--generations 3]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import mujoco
+import numpy as np
+
+from mjquad import gains, tuning
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", default="pid", choices=("pid", "backstepping"))
+    ap.add_argument("--generations", type=int, default=3)
+    ap.add_argument("--population", type=int, default=200)
+    args = ap.parse_args()
+    for loop in ("altitude", "attitude", "all"):
+        ev = tuning.Evaluator(args.controller, loop, gains.load(args.controller, "default"))
+        x0 = tuning.encode(ev.base, ev.genes)
+        rng = np.random.default_rng(0)
+        X = x0 + 0.2 * rng.standard_normal((args.population, len(x0)))
+        ev.costs(X)  # warm-up: compiles the world once
+        t0 = time.perf_counter()
+        for _ in range(args.generations):
+            ev.costs(X)
+        per_gen = (time.perf_counter() - t0) / args.generations
+        physics, _ = next(iter(ev._worlds.values()))
+        model, data = physics.model.ptr, mujoco.MjData(physics.model.ptr)
+        steps = int(round(ev.duration / ev.dt))
+        t0 = time.perf_counter()
+        mujoco.mj_step(model, data, steps)
+        bare = time.perf_counter() - t0
+        n_drones = args.population * len(ev.tests)
+        print(f"{loop:<9} {n_drones:>4} drones/generation: {per_gen:6.2f} s per generation, "
+              f"{args.population / per_gen:6.0f} evaluations/s, paper budget (800 generations) "
+              f"{800 * per_gen / 60:5.1f} min; bare mj_step of the same world {bare:5.2f} s "
+              f"(ratio {per_gen / bare:4.1f})")
+
+
+if __name__ == "__main__":
+    main()

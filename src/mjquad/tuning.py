@@ -1,0 +1,347 @@
+"""Gain tuning as in the seed: Nelder–Mead simplex for starting gains, then an evolutionary
+search at the paper's budget (population 200, crossover 0.8, 800 generations), with every
+candidate flown on the real MuJoCo model.
+
+A generation is one batched rollout: one world holds a drone per candidate and test (spaced
+far apart, so they never touch), and one vectorised controller with a gain row per drone flies
+them all (:class:`Evaluator`). A batch gives the same costs as each candidate flown alone (a
+test checks this).
+
+The evolutionary stage is scipy's ``differential_evolution``: binomial crossover with the
+paper's rate of 0.8, ``rng`` an explicit ``np.random.Generator``, and the whole population
+evaluated in one vectorised call (see README for why not pymoo or DEAP).
+
+Objective per test (the seed's: the MSE between reference and output, without overshoot):
+``mse`` is the mean squared error of the stepped variable over the test, divided by the
+step squared; ``overshoot`` is the overshoot as a fraction of the step, weighted by
+:data:`OVERSHOOT_WEIGHT`; ``unstable`` is :data:`UNSTABLE_PENALTY` for a candidate that
+crashed or left the test's envelope (it never stops the run).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from dm_control import mjcf
+
+from mjquad import sim
+from mjquad.arena import TeamArena
+from mjquad.control.base import Reference
+from mjquad.task import TeamTask
+from mjquad.team import TeamState, euler_zyx, quat_from_euler_zyx
+
+OVERSHOOT_WEIGHT = 5.0
+UNSTABLE_PENALTY = 100.0
+TEST_DURATION_S = 4.0
+SPACING_M = 25.0
+
+#: Tests: (name, stepped quantity, step size). Altitude in m, angles in rad, x in m.
+TESTS = {"altitude": ("z", 1.0), "roll": ("roll", 0.1), "yaw": ("yaw", 0.2), "x": ("x", 2.0)}
+LOOP_TESTS = {"altitude": ("altitude",), "attitude": ("roll", "yaw"), "position": ("x",),
+              "all": ("altitude", "roll", "yaw", "x")}
+
+
+@dataclass(frozen=True)
+class Gene:
+    """One tuned number: a gain-file field (or some of its elements), searched in log space."""
+
+    field: str
+    index: tuple[int, ...] = ()  # elements of a tuple field set together; () for a scalar
+    negative: bool = False  # the gain is negative (the FL-PD rate gains K)
+
+
+GENES = {
+    ("pid", "altitude"): (Gene("z_kp"), Gene("z_kd"), Gene("z_ki")),
+    ("pid", "attitude"): (Gene("K", (0, 1), True), Gene("W", (0, 1)), Gene("K", (2,), True),
+                          Gene("W", (2,))),
+    ("pid", "position"): (Gene("xy_kp"), Gene("xy_kd")),
+    ("backstepping", "altitude"): (Gene("alpha", (6,)), Gene("alpha", (7,))),
+    ("backstepping", "attitude"): (Gene("alpha", (0, 2)), Gene("alpha", (1, 3)),
+                                   Gene("alpha", (4,)), Gene("alpha", (5,))),
+    ("backstepping", "position"): (Gene("alpha", (8, 10)), Gene("alpha", (9, 11))),
+}
+
+
+def genes_for(controller: str, loop: str) -> tuple[Gene, ...]:
+    """The genes a loop tunes (``all`` is the union)."""
+    if loop == "all":
+        return tuple(g for part in ("altitude", "attitude", "position")
+                     for g in GENES[(controller, part)])
+    return GENES[(controller, loop)]
+
+
+def encode(gains, genes: tuple[Gene, ...]) -> np.ndarray:
+    """log(|gain|) of each gene, (D,)."""
+    out = []
+    for g in genes:
+        v = getattr(gains, g.field)
+        x = v[g.index[0]] if g.index else v
+        out.append(np.log(abs(x)))
+    return np.array(out)
+
+
+def decode(x: np.ndarray, base, genes: tuple[Gene, ...]):
+    """A gains object equal to ``base`` with the genes' values from ``x`` (log space)."""
+    changes: dict[str, object] = {}
+    for g, xi in zip(genes, x, strict=True):
+        value = float(np.exp(xi)) * (-1.0 if g.negative else 1.0)
+        if g.index:
+            cur = list(changes.get(g.field, getattr(base, g.field)))
+            for k in g.index:
+                cur[k] = value
+            changes[g.field] = tuple(cur)
+        else:
+            changes[g.field] = value
+    return dataclasses.replace(base, **changes)
+
+
+class _TestController:
+    """Batched controller for the tests: rows in attitude tests track fixed desired angles with
+    U1 = m g / (c phi c theta); rows that left their envelope get U = 0 (motors off)."""
+
+    name = "tuning"
+
+    def __init__(self, inner, attitude_rows: np.ndarray, rpy_d: np.ndarray,
+                 start: np.ndarray) -> None:
+        self.inner = inner
+        self.att = attitude_rows
+        self.rpy_d = rpy_d
+        self.start = start
+        self.failed = np.zeros(len(attitude_rows), dtype=bool)
+
+    def reset(self, n: int) -> None:
+        self.inner.reset(n)
+        self.failed[:] = False
+
+    def compute(self, meas, ref, dt_s):
+        u = self.inner.compute(meas, ref, dt_s)
+        if self.att.any():
+            p = self.inner.params
+            c = np.cos(meas.rpy_rad[:, 0]) * np.cos(meas.rpy_rad[:, 1])
+            u_att = (self.inner.attitude(meas, self.rpy_d, dt_s)
+                     if hasattr(self.inner, "coupling") else self.inner.attitude(meas, self.rpy_d))
+            u[self.att, 0] = p.mass_kg * p.gravity_mps2 / np.maximum(c[self.att], 0.2)
+            u[self.att, 1:] = u_att[self.att]
+        far = np.linalg.norm(meas.p_W - self.start, axis=1) > 15.0
+        tilted = np.abs(meas.rpy_rad[:, :2]).max(axis=1) > 1.4
+        self.failed |= far | tilted
+        u[self.failed] = 0.0
+        return u
+
+
+class Evaluator:
+    """Costs of gain candidates from batched step-response rollouts.
+
+    Args:
+        controller: ``"pid"`` or ``"backstepping"``.
+        loop: ``altitude``, ``attitude``, ``position`` or ``all``.
+        base: Gains the genes modify (e.g. a preset).
+        physics_timestep_s, control_timestep_s: As in the scenarios.
+        duration_s: Closed-loop time of each test (>= 4 s).
+    """
+
+    def __init__(self, controller: str, loop: str, base, *, physics_timestep_s: float = 0.005,
+                 control_timestep_s: float = 0.01, duration_s: float = TEST_DURATION_S) -> None:
+        if loop not in LOOP_TESTS:
+            raise ValueError(f"loop must be one of {', '.join(LOOP_TESTS)}, got {loop!r}")
+        if duration_s < 4.0:
+            raise ValueError(f"each evaluation flies >= 4 s, got duration_s = {duration_s!r}")
+        self.controller, self.loop, self.base = controller, loop, base
+        self.genes = genes_for(controller, loop)
+        self.tests = LOOP_TESTS[loop]
+        self.dt, self.cdt, self.duration = physics_timestep_s, control_timestep_s, duration_s
+        self.evaluations = 0
+
+    def costs(self, X: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Total cost (P,) and its named terms, each (P,), for P candidates (P, D)."""
+        X = np.atleast_2d(X)
+        P, T = len(X), len(self.tests)
+        run = self._rollout(X)
+        y, start, step = run["y"], run["start"], run["step"]
+        frac = (y - start[None]) / step[None]
+        mse = np.mean((start + step - y) ** 2, axis=0) / step**2
+        overshoot = np.maximum(0.0, frac.max(axis=0) - 1.0)
+        bad = run["failed"]
+        mse = np.where(bad, 0.0, mse)
+        terms = {"mse": mse, "overshoot": OVERSHOOT_WEIGHT * np.where(bad, 0.0, overshoot),
+                 "unstable": np.where(bad, UNSTABLE_PENALTY, 0.0)}
+        per_candidate = {k: v.reshape(P, T).sum(axis=1) for k, v in terms.items()}
+        self.evaluations += P
+        return sum(per_candidate.values()), per_candidate
+
+    def step_metrics(self, gains) -> dict[str, dict]:
+        """Rise time, overshoot, settling time and MSE of each test for one gain set."""
+        from mjquad.stepresponse import step_metrics
+
+        run = self._rollout(encode(gains, self.genes)[None], base=gains)
+        return {name: step_metrics(run["t"], run["y"][:, k], run["start"][k] + run["step"][k],
+                                   y0=run["start"][k]).as_dict()
+                for k, name in enumerate(self.tests)}
+
+    def _rollout(self, X: np.ndarray, base=None) -> dict[str, np.ndarray]:
+        """Flies every candidate x test in one world; returns the stepped signals."""
+        base = self.base if base is None else base
+        P, T = len(X), len(self.tests)
+        gains = [decode(x, base, self.genes) for x in X]
+        n = P * T
+        side = int(np.ceil(np.sqrt(n)))
+        grid = np.array([[SPACING_M * (k % side), SPACING_M * (k // side), 3.0]
+                         for k in range(n)])
+        quantity = [TESTS[self.tests[k % T]][0] for k in range(n)]
+        q = np.array(quantity)
+        step = np.array([TESTS[self.tests[k % T]][1] for k in range(n)])
+        target = grid.copy()
+        target[:, 2] += np.where(q == "z", step, 0.0)
+        target[:, 0] += np.where(q == "x", step, 0.0)
+        rpy_d = np.zeros((n, 3))
+        rpy_d[:, 0] = np.where(q == "roll", step, 0.0)
+        rpy_d[:, 2] = np.where(q == "yaw", step, 0.0)
+        rows = [gains[k // T] for k in range(n)]
+        ref = Reference.hold(target)
+        state = TeamState(grid, quat_from_euler_zyx(np.zeros((n, 3))), np.zeros((n, 3)),
+                          np.zeros((n, 3)))
+        physics, task = self._world(n, state)
+        made: list[_TestController] = []
+
+        def factory(params):
+            inner = sim.make_batched_controller(self.controller, rows, params)
+            made.append(_TestController(inner, np.isin(q, ("roll", "yaw")), rpy_d, grid))
+            return made[-1]
+
+        task._reference = lambda t, s: ref
+        task._initial = state
+        task._controller, task._controller_factory = None, factory
+        # composer's own loop (Environment.reset/step) minus observables and recompiling:
+        # the same TeamTask hooks, in the same order, on a world compiled once per size.
+        with physics.reset_context():
+            task.initialize_episode(physics, None)
+        action = np.zeros(0)
+        n_sub = int(round(self.cdt / self.dt))
+        for _ in range(int(round(self.duration / self.cdt))):
+            task.before_step(physics, action, None)
+            for _ in range(n_sub):
+                task.before_substep(physics, action, None)
+                physics.step()
+            task.after_step(physics, None)
+        tr = task.log.freeze()
+        y = _quantity(tr, quantity)
+        start = np.where(q == "z", grid[:, 2], np.where(q == "x", grid[:, 0], 0.0))
+        failed = made[-1].failed.copy()
+        failed[list(task.crashed)] = True
+        failed |= ~np.all(np.isfinite(y), axis=0)
+        return {"t": tr.t_s, "y": y, "start": start, "step": step, "failed": failed}
+
+    def _world(self, n: int, state: TeamState):
+        """A compiled world of n drones and its task, built once per size and reused."""
+        cache = self.__dict__.setdefault("_worlds", {})
+        if n not in cache:
+            arena = TeamArena(n_drones=n, physics_timestep_s=self.dt)
+            task = TeamTask(arena, control_timestep_s=self.cdt, reference=lambda t, s: None,
+                            initial_state=state, controller=None, initial_rotor_rpm="hover",
+                            end_on_crash=False)
+            physics = mjcf.Physics.from_mjcf_model(arena.mjcf_model)
+            cache[n] = (physics, task)
+        return cache[n]
+
+
+def _quantity(tr, quantity: list[str]) -> np.ndarray:
+    """The stepped variable of each drone over time, (T, n)."""
+    rpy = euler_zyx(tr.q_WB.reshape(-1, 4)).reshape(tr.q_WB.shape[0], -1, 3)
+    cols = {"z": tr.p_W[:, :, 2], "x": tr.p_W[:, :, 0], "roll": rpy[:, :, 0],
+            "yaw": rpy[:, :, 2]}
+    return np.column_stack([cols[q][:, k] for k, q in enumerate(quantity)])
+
+
+ProgressFn = Callable[[str, int, float, float], None]
+
+BUDGETS = {
+    # simplex evaluations, population, generations, crossover (the seed's Table 4 for "paper")
+    "paper": {"simplex_evals": 200, "population": 200, "generations": 800, "crossover": 0.8},
+    "quick": {"simplex_evals": 25, "population": 12, "generations": 4, "crossover": 0.8},
+}
+SEARCH_DECADES = 1.0  # genes range over [preset / 10, preset * 10]
+
+
+@dataclass
+class TuneResult:
+    """Outcome of :func:`tune`."""
+
+    gains: object
+    before_cost: float
+    after_cost: float
+    before_terms: dict[str, float]
+    after_terms: dict[str, float]
+    simplex_cost: float
+    evaluations: int
+    generations: int
+    interrupted: bool
+
+
+def tune(evaluator: Evaluator, *, budget: str = "quick", seed: int = 0,
+         progress: ProgressFn | None = None) -> TuneResult:
+    """Nelder–Mead from the preset, then differential evolution seeded from the simplex.
+
+    Ctrl-C (KeyboardInterrupt) ends the search early and returns the best gains so far.
+    Same evaluator, budget and seed give the same result.
+    """
+    from scipy.optimize import differential_evolution, minimize
+
+    if budget not in BUDGETS:
+        raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
+    b = BUDGETS[budget]
+    x0 = encode(evaluator.base, evaluator.genes)
+    lo, hi = x0 - SEARCH_DECADES * np.log(10), x0 + SEARCH_DECADES * np.log(10)
+    best = {"x": x0.copy(), "f": np.inf}
+
+    def evaluate(X: np.ndarray) -> np.ndarray:
+        f, _ = evaluator.costs(np.clip(X, lo, hi))
+        k = int(np.argmin(f))
+        if f[k] < best["f"]:
+            best["x"], best["f"] = np.clip(X[k], lo, hi).copy(), float(f[k])
+        return f
+
+    before, before_terms = evaluator.costs(x0[None])
+    best["f"] = float(before[0])
+    interrupted, generations = False, 0
+    simplex_cost = best["f"]
+    try:
+        res = minimize(lambda x: float(evaluate(x[None])[0]), x0, method="Nelder-Mead",
+                       bounds=list(zip(lo, hi, strict=True)),
+                       options={"maxfev": b["simplex_evals"], "xatol": 1e-4, "fatol": 1e-6,
+                                "initial_simplex": x0 + np.vstack(
+                                    [np.zeros(len(x0)), 0.3 * np.eye(len(x0))])})
+        simplex_cost = float(res.fun)
+        if progress:
+            progress("simplex", int(res.nfev), simplex_cost, simplex_cost)
+        rng = np.random.default_rng(seed)
+        init = best["x"] + 0.3 * rng.standard_normal((b["population"], len(x0)))
+        init[0] = best["x"]
+        init = np.clip(init, lo, hi)
+
+        def callback(intermediate_result) -> bool:
+            nonlocal generations
+            generations += 1
+            if progress:
+                progress("evolution", generations, float(intermediate_result.fun),
+                         float(np.median(intermediate_result.population_energies)))
+            return False
+
+        differential_evolution(lambda X: evaluate(X.T), list(zip(lo, hi, strict=True)),
+                               maxiter=b["generations"], init=init,
+                               recombination=b["crossover"], mutation=(0.5, 1.0),
+                               rng=np.random.default_rng(seed + 1), vectorized=True,
+                               updating="deferred", polish=False, tol=0.0, atol=0.0,
+                               callback=callback)
+    except KeyboardInterrupt:
+        interrupted = True
+    gains = decode(best["x"], evaluator.base, evaluator.genes)
+    after, after_terms = evaluator.costs(best["x"][None])
+    return TuneResult(
+        gains=gains, before_cost=float(before[0]), after_cost=float(after[0]),
+        before_terms={k: float(v[0]) for k, v in before_terms.items()},
+        after_terms={k: float(v[0]) for k, v in after_terms.items()},
+        simplex_cost=simplex_cost, evaluations=evaluator.evaluations,
+        generations=generations, interrupted=interrupted)

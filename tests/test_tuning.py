@@ -1,0 +1,73 @@
+"""Gain tuning: batched = alone, the quick budget improves on the preset, seeds, penalties."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mjquad import gains, tuning
+
+
+@pytest.fixture(scope="module")
+def altitude():
+    return tuning.Evaluator("pid", "altitude", gains.load("pid", "default"))
+
+
+def test_genes_round_trip():
+    for controller in ("pid", "backstepping"):
+        base = gains.load(controller, "default")
+        genes = tuning.genes_for(controller, "all")
+        x = tuning.encode(base, genes)
+        again = tuning.decode(x, base, genes)
+        np.testing.assert_allclose(tuning.encode(again, genes), x, rtol=1e-12)
+        assert again == tuning.decode(x, again, genes)
+
+
+def test_batched_costs_equal_each_candidate_alone(altitude):
+    x0 = tuning.encode(altitude.base, altitude.genes)
+    X = x0 + np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.1], [-0.4, 0.5, -1.0]])
+    batch, terms = altitude.costs(X)
+    for k in range(len(X)):
+        alone, alone_terms = altitude.costs(X[k:k + 1])
+        # Same physics per drone; numpy's SIMD lanes may differ in the last bit.
+        assert alone[0] == pytest.approx(batch[k], rel=1e-9, abs=1e-12)
+        for name in terms:
+            assert alone_terms[name][0] == pytest.approx(terms[name][k], rel=1e-9, abs=1e-12)
+
+
+def test_unstable_candidates_get_a_finite_penalty():
+    ev = tuning.Evaluator("pid", "attitude", gains.load("pid", "paper"))
+    cost, terms = ev.costs(tuning.encode(ev.base, ev.genes)[None])
+    assert np.isfinite(cost[0])
+    assert terms["unstable"][0] >= tuning.UNSTABLE_PENALTY
+
+
+def test_quick_budget_lowers_the_cost_and_repeats_under_a_seed(altitude):
+    a = tuning.tune(altitude, budget="quick", seed=3)
+    assert a.after_cost < 0.5 * a.before_cost
+    assert a.after_cost <= a.simplex_cost + 1e-12
+    ev2 = tuning.Evaluator("pid", "altitude", gains.load("pid", "default"))
+    b = tuning.tune(ev2, budget="quick", seed=3)
+    assert a.gains == b.gains and a.after_cost == b.after_cost
+
+
+def test_tune_command_writes_a_loadable_gain_file(tmp_path):
+    out = tmp_path / "g.toml"
+    env = dict(os.environ, MUJOCO_GL="disable")
+    r = subprocess.run([sys.executable, "-m", "mjquad.cli", "tune", "--controller",
+                        "backstepping", "--loop", "altitude", "--budget", "quick", "--out",
+                        str(out)], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    tuned = gains.load("backstepping", out)
+    assert tuned.variant == "bouabdallah"
+    assert "before" in r.stdout and "after" in r.stdout and "generation" in r.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[backstepping]\nvariant = 'bouabdallah'\nalpha = [1, 2]\n")
+    r = subprocess.run([sys.executable, "-m", "mjquad.cli", "tune", "--controller",
+                        "backstepping", "--gains", str(bad)], capture_output=True, text=True,
+                       env=env, cwd=tmp_path)
+    assert r.returncode == 2 and "bad.toml" in r.stderr and "alpha" in r.stderr
+    json.dumps({"ok": True})
