@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
+from mjquad import tomlfile
 from mjquad.control.backstepping import BacksteppingGains
 from mjquad.control.pid import PIDGains
 from mjquad.resources import resource
@@ -39,15 +39,7 @@ def load(controller: str, name_or_path: str | Path) -> Any:
     if controller not in _TYPES:
         raise GainsError(f"no gains for controller {controller!r} (known: {', '.join(_TYPES)})")
     path = resolve(controller, name_or_path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise GainsError(f"{path}: no such gain file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise GainsError(f"{path}: cannot read: {e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise GainsError(f"{path}: invalid TOML: {e}") from None
-    return from_dict(controller, raw, source=str(path))
+    return from_dict(controller, tomlfile.read(path, GainsError, "gain file"), source=str(path))
 
 
 def from_dict(controller: str, raw: dict[str, Any], *, source: str = "<memory>") -> Any:

@@ -7,12 +7,12 @@ raise :class:`ScenarioError` with one line: ``<file>: <key> = <value>: <reason>`
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mjquad import tomlfile
 from mjquad.resources import scenario_dir
 from mjquad.result import Obstacle
 
@@ -241,14 +241,7 @@ def resolve(name_or_path: str | Path) -> Path:
 def load(name_or_path: str | Path) -> Scenario:
     """Reads and validates a scenario; raises :class:`ScenarioError` with a one-line message."""
     path = resolve(name_or_path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{path}: cannot read: {e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: invalid TOML: {e}") from None
+    raw = tomlfile.read(path, ScenarioError)
     return from_dict(raw, source=str(path), default_name=path.stem)
 
 
