@@ -69,3 +69,18 @@ def test_metrics_json_has_the_contract_fields(hover):
         assert key in d["altitude"]
     assert m["sim_time_s"] == pytest.approx(20.0, abs=1e-9)
     assert m["physics_steps"] == round(20.0 / 0.005)
+
+
+def test_divergence_names_the_drone():
+    sc = dataclasses.replace(scenario.load("hover"), duration_s=2.0,
+                             team=dataclasses.replace(scenario.load("hover").team, size=3))
+    built = sim.build(sc)
+    env = built.env
+    env.reset()
+    for _ in range(100):  # airborne: no contact couples the drones' dynamics
+        env.step(np.zeros(0))
+    assert env.physics.data.ncon == 0
+    env.physics.data.qvel[built.task.view.qvel_idx[1, 0]] = np.nan  # drone 1 blows up
+    r = sim.execute_from_current(built, seed=0)
+    assert r.status == "diverged"
+    assert "drone(s) [1]" in r.message and "\n" not in r.message

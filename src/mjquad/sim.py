@@ -19,12 +19,13 @@ from mjquad.comms import LinkConfig
 from mjquad.control.backstepping import BacksteppingController
 from mjquad.control.base import Controller
 from mjquad.control.pid import PIDController
-from mjquad.leader_follower import LeaderFollower, Plan
+from mjquad.leader_follower import LeaderFollower
 from mjquad.mission import Mission
 from mjquad.result import Result
 from mjquad.scenario import Scenario, ScenarioError
 from mjquad.sensing import RayFan
 from mjquad.sensors import SensorSuite
+from mjquad.slots import Plan
 from mjquad.task import DivergenceError, TeamTask
 from mjquad.team import TeamState, quat_from_euler_zyx
 from mjquad.vehicle import VehicleParams
@@ -237,13 +238,19 @@ def run(sc: Scenario, *, controller: str | None = None, gains: str | None = None
 
 
 def execute(b: Built, *, seed: int) -> Result:
-    """Steps a built simulation to the end."""
+    """Steps a built simulation from a fresh episode to the end."""
+    b.env.reset()
+    return execute_from_current(b, seed=seed)
+
+
+def execute_from_current(b: Built, *, seed: int) -> Result:
+    """Steps a built simulation from where it is to the end of its episode."""
     env, task = b.env, b.task
     status, message = "completed", ""
-    ts = env.reset()
     no_action = np.zeros(0)
     wall0 = time.perf_counter()
     try:
+        ts = env.step(no_action)
         while not ts.last():
             ts = env.step(no_action)
         status, message = task.status, task.message
@@ -276,12 +283,18 @@ def _divergence_message(env, task: TeamTask, err: Exception) -> str:
     """Names the drones whose state blew up, if any can be identified."""
     if isinstance(err, DivergenceError):
         return str(err)
-    try:
-        s = task.view.state(env.physics)
-        speed = np.linalg.norm(s.v_W, axis=1)
-        bad = np.flatnonzero(~np.isfinite(speed) | (speed > 1e3))
-        who = f" (drone(s) {bad.tolist()})" if bad.size else ""
-    except Exception:  # the state itself may be unreadable
-        who = ""
+    who = ""
+    data = env.physics.data
+    view = task.view
+    # MuJoCo resets the state after a bad qacc/qvel/qpos, but keeps the index it failed at.
+    for warning, index in ((mujoco.mjtWarning.mjWARN_BADQACC, view.qvel_idx),
+                           (mujoco.mjtWarning.mjWARN_BADQVEL, view.qvel_idx),
+                           (mujoco.mjtWarning.mjWARN_BADQPOS, view.qpos_idx)):
+        w = data.warning[int(warning)]
+        if w.number > 0:
+            bad = np.flatnonzero(np.any(index == int(w.lastinfo), axis=1))
+            if bad.size:
+                who = f" (drone(s) {bad.tolist()})"
+                break
     return f"t={env.physics.data.time:.3f} s: MuJoCo reported an invalid state{who}: " + \
         str(err).splitlines()[0]
