@@ -185,6 +185,7 @@ class TeamTask(composer.Task):
         t = float(physics.data.time)
         self._apply_failures(t)
         state = self.view.state(physics)
+        self._check_finite(t, state)
         meas = self._measure(state)
         if self._wind is not None and hasattr(self._wind, "step"):
             self._wind.step(self.control_timestep, state.v_W)
@@ -245,11 +246,7 @@ class TeamTask(composer.Task):
     def after_step(self, physics, random_state) -> None:
         state = self.view.state(physics)
         t = float(physics.data.time)
-        bad = ~np.all(np.isfinite(np.concatenate(
-            [state.p_W, state.q_WB, state.v_W, state.w_B], axis=1)), axis=1)
-        if bad.any():
-            raise DivergenceError(
-                f"t={t:.3f} s: non-finite state of drone(s) {np.flatnonzero(bad).tolist()}")
+        self._check_finite(t, state)
         self._check_contacts(physics, t, state)
         if self.status == "completed" and getattr(self._reference, "status", "ok") == "blocked":
             self._end("blocked", self._reference.message, t, -1)
@@ -275,6 +272,15 @@ class TeamTask(composer.Task):
     @property
     def _controller_is_external(self) -> bool:
         return self._controller is None and self._controller_factory is None
+
+    @staticmethod
+    def _check_finite(t: float, state: TeamState) -> None:
+        """Raises :class:`DivergenceError` naming the drones whose state is not finite."""
+        bad = ~np.all(np.isfinite(np.concatenate(
+            [state.p_W, state.q_WB, state.v_W, state.w_B], axis=1)), axis=1)
+        if bad.any():
+            raise DivergenceError(
+                f"t={t:.3f} s: non-finite state of drone(s) {np.flatnonzero(bad).tolist()}")
 
     def _team_state_obs(self, physics) -> np.ndarray:
         s = self.view.state(physics)
