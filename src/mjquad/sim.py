@@ -50,12 +50,6 @@ class Built:
     hull_radius_m: float = 0.0
 
 
-def _unsupported(sc: Scenario) -> None:
-    def fail(key: str, value: object, what: str) -> None:
-        raise UnsupportedError(f"{sc.source}: {key} = {value!r}: {what} is not available in "
-                               "this version of mjquad")
-
-
 def initial_slots_B(sc: Scenario) -> np.ndarray:
     """Offset of each drone from the leader in the leader frame at the start, (N, 3) m.
 
@@ -136,7 +130,6 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     Raises:
         ScenarioError: for unsupported features; GainsError for a bad gain file.
     """
-    _unsupported(sc)
     kind = controller or sc.controller.type
     gains_name = gains or sc.controller.gains
     gains_mod.load(kind, gains_name)  # validate before building anything
