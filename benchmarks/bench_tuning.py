@@ -33,12 +33,21 @@ def main() -> None:
         for _ in range(args.generations):
             ev.costs(X)
         per_gen = (time.perf_counter() - t0) / args.generations
-        physics, _ = next(iter(ev._worlds.values()))
+        physics, task = next(iter(ev._worlds.values()))
         model, data = physics.model.ptr, mujoco.MjData(physics.model.ptr)
+        # Bare stepping from the rollout's own hover state (drones in the air, held by
+        # constant hover ctrl and lift): the physics cost the rollouts pay, without Python.
+        data.qpos[:] = physics.data.qpos
+        p = task.params
+        data.ctrl[task.view.thrust_ids] = p.hover_thrust_n
+        data.ctrl[task.view.drag_ids] = p.drag_ratio_m * p.hover_thrust_n
+        data.xfrc_applied[task.view.body_ids, 2] = p.mass_kg * p.gravity_mps2
+        mujoco.mj_forward(model, data)
         steps = int(round(ev.duration / ev.dt))
         t0 = time.perf_counter()
         mujoco.mj_step(model, data, steps)
         bare = time.perf_counter() - t0
+        assert data.ncon == 0, "bare benchmark state should be contact-free"
         n_drones = args.population * len(ev.tests)
         print(f"{loop:<9} {n_drones:>4} drones/generation: {per_gen:6.2f} s per generation, "
               f"{args.population / per_gen:6.0f} evaluations/s, paper budget (800 generations) "
