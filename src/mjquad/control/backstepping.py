@@ -35,6 +35,7 @@ from mjquad.control.base import (
     Reference,
     collective_thrust,
     desired_attitude,
+    gain_rows,
     wrap_angle,
 )
 from mjquad.vehicle import VehicleParams
@@ -100,9 +101,7 @@ class BacksteppingController:
             params: Vehicle parameters.
             gains: One gain set for every drone, or one per drone (batched tuning).
         """
-        rows = [gains] if isinstance(gains, BacksteppingGains) else list(gains)
-        if len({g.variant for g in rows}) != 1:
-            raise ValueError("all rows of a batched backstepping must use the same variant")
+        rows = gain_rows(gains, BacksteppingGains, "variant")
         self.params = params
         self.gains = rows[0]
         I = np.asarray(params.inertia_kgm2, float)

@@ -108,6 +108,18 @@ def collective_thrust(f_z: np.ndarray, rpy_rad: np.ndarray, *, min_cos: float = 
     return f_z / c
 
 
+def gain_rows(gains, cls: type, same: str) -> list:
+    """One gain set, or one per drone, as a list; the ``same`` field must agree across rows.
+
+    Raises:
+        ValueError: if the rows disagree on ``same`` (e.g. the PID reading).
+    """
+    rows = [gains] if isinstance(gains, cls) else list(gains)
+    if not rows or len({getattr(g, same) for g in rows}) != 1:
+        raise ValueError(f"batched {cls.__name__} rows must share one {same}")
+    return rows
+
+
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Angle(s) wrapped to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi

@@ -28,6 +28,7 @@ from mjquad.control.base import (
     Reference,
     collective_thrust,
     desired_attitude,
+    gain_rows,
     wrap_angle,
 )
 from mjquad.vehicle import VehicleParams
@@ -95,9 +96,7 @@ class PIDController:
             params: Vehicle parameters.
             gains: One gain set for every drone, or one per drone (batched tuning).
         """
-        rows = [gains] if isinstance(gains, PIDGains) else list(gains)
-        if len({g.reading for g in rows}) != 1:
-            raise ValueError("all rows of a batched PID must use the same reading")
+        rows = gain_rows(gains, PIDGains, "reading")
         self.params = params
         self.gains = rows[0]
         Ixx, Iyy, Izz = params.inertia_kgm2
