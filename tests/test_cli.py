@@ -95,3 +95,25 @@ def test_compare_writes_a_figure_and_both_metrics(tmp_path):
     m = json.loads((tmp_path / "runs" / "compare_short.json").read_text())
     assert set(m) == {"pid", "backstepping"}
     assert "pid" in r.stdout and "backstepping" in r.stdout
+
+
+def test_more_bad_inputs_are_one_line_errors(tmp_path):
+    cases = {
+        "start.toml": ('[[obstacles]]\nshape = "box"\ncenter_m = [0, 0, 5]\n'
+                       'size_m = [4, 4, 10]\n', "obstacles[0] = box at [0.0, 0.0, 5.0]: covers"
+                       " the start of drone(s) [0]"),
+        "fast.toml": ('[mission]\nspeed_mps = 6.0\n', "mission.speed_mps = 6.0: must be below"),
+    }
+    for name, (text, message) in cases.items():
+        (tmp_path / name).write_text(text)
+        r = run(["simulate", "--scenario", str(tmp_path / name)], tmp_path)
+        assert r.returncode == 2, r.stderr
+        assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    g = tmp_path / "g.toml"
+    g.write_text("[pid]\nreading = 'eq64'\nK = [-1, -2]\nW = [1, 1, 1]\nz_kp = 1\nz_kd = 1\n"
+                 "z_ki = 0\nxy_kp = 1\nxy_kd = 1\nxy_ki = 0\n")
+    r = run(["simulate", "--scenario", "hover", "--gains", str(g)], tmp_path)
+    assert r.returncode == 2 and "K needs 3 values" in r.stderr
+    r = run(["simulate", "--scenario", "hover", "--metrics", "/proc/nope/m.json"], tmp_path)
+    assert r.returncode == 2 and "cannot write /proc/nope/m.json" in r.stderr
+    assert "Traceback" not in r.stderr

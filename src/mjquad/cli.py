@@ -99,15 +99,23 @@ def _simulate(args: argparse.Namespace) -> int:
             raise ValueError(f"{flag} = {path}: is a directory, expected a file path")
     built = sim.build(sc, controller=args.controller, gains=args.gains, seed=seed)
     result = sim.execute(built, seed=seed)
-    written = [metrics.write_json(result.metrics, mjson)]
+    written = [_write(lambda: metrics.write_json(result.metrics, mjson), mjson)]
     if not args.no_record:
         from mjquad.recording import write_rrd
 
-        written.append(write_rrd(result, rrd))
+        written.append(_write(lambda: write_rrd(result, rrd), rrd))
     print(_summary(result))
     for path in written:
         print(f"wrote {path}")
     return EXIT_OK if result.status == "completed" else EXIT_RUN_FAILED
+
+
+def _write(write, path: Path) -> Path:
+    """Runs a writer; an unwritable path becomes a one-line error (exit 2)."""
+    try:
+        return write()
+    except OSError as e:
+        raise ValueError(f"cannot write {path}: {e.strerror or e}") from None
 
 
 def _summary(result) -> str:

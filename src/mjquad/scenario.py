@@ -395,6 +395,10 @@ def _cross_checks(sc: Scenario, fail: Callable[[str, Any, str], ScenarioError]) 
     if sc.safety.min_separation_m >= t.spacing_m:
         raise fail("safety.min_separation_m", sc.safety.min_separation_m,
                    f"must be below team.spacing_m = {t.spacing_m}")
+    if sc.mission.speed_mps >= sc.safety.max_speed_mps:
+        raise fail("mission.speed_mps", sc.mission.speed_mps,
+                   f"must be below safety.max_speed_mps = {sc.safety.max_speed_mps} (the "
+                   "followers need headroom to keep their slots)")
     if sc.wind.kind == "gusts" and sc.wind.duration_s > sc.wind.period_s:
         raise fail("wind.duration_s", sc.wind.duration_s,
                    f"must not exceed wind.period_s = {sc.wind.period_s}")

@@ -13,6 +13,7 @@ from dm_control.rl import control
 
 from mjquad import aero, formation
 from mjquad import gains as gains_mod
+from mjquad import metrics as metrics_mod
 from mjquad.arena import TeamArena
 from mjquad.avoidance import AvoidanceConfig
 from mjquad.comms import LinkConfig
@@ -159,13 +160,19 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     z0 = landed_height_m(probe, base_id) + 1e-4
     start = np.column_stack([np.broadcast_to(m.start_m, (n, 2)) + offsets[:, :2],
                              np.full(n, z0)])
+    hull = hull_radius_m(probe, base_id)
+    for k, ob in enumerate(sc.obstacles):
+        inside = np.flatnonzero(metrics_mod.obstacle_distance(start, ob) <= hull)
+        if inside.size:
+            raise ScenarioError(f"{sc.source}: obstacles[{k}] = {ob.shape} at "
+                                f"{list(ob.center_m)}: covers the start of drone(s) "
+                                f"{inside.tolist()}")
     yaw = np.full(n, np.radians(m.yaw_deg))
     initial = TeamState(p_W=start, q_WB=quat_from_euler_zyx(np.column_stack(
         [np.zeros(n), np.zeros(n), yaw])), v_W=np.zeros((n, 3)), w_B=np.zeros((n, 3)))
 
     c = sc.comms
     s = sc.safety
-    hull = hull_radius_m(probe, base_id)
     avoid = AvoidanceConfig(zone_radius_m=s.zone_radius_m, clearance_m=s.clearance_m,
                             shield_m=s.shield_m, hull_radius_m=hull,
                             max_detour_m=s.max_detour_m)

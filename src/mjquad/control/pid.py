@@ -70,6 +70,10 @@ class PIDGains:
     def __post_init__(self) -> None:
         if self.reading not in READINGS:
             raise ValueError(f"pid reading must be one of {READINGS}, got {self.reading!r}")
+        for name in ("K", "W"):
+            if len(getattr(self, name)) != 3:
+                raise ValueError(f"pid {name} needs 3 values (roll, pitch, yaw), "
+                                 f"got {list(getattr(self, name))}")
         if any(k >= 0 for k in self.K):
             raise ValueError(f"pid K (attitude rate gains) must all be < 0, got {self.K}")
         if any(w <= 0 for w in self.W):
