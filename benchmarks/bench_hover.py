@@ -20,7 +20,8 @@ import time
 import mujoco
 import numpy as np
 
-from mjquad import scenario, sim
+from mjquad import sim
+from mjquad.io import scenario
 
 
 def bare_step_rate(model: mujoco.MjModel, task, steps: int) -> float:

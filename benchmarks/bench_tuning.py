@@ -14,7 +14,8 @@ import time
 import mujoco
 import numpy as np
 
-from mjquad import gains, tuning
+from mjquad import tuning
+from mjquad.io import gains
 
 
 def main() -> None:

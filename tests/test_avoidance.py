@@ -5,18 +5,19 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mjquad import scenario, sim
-from mjquad.avoidance import AvoidanceConfig, Guide
-from mjquad.mission import Mission
-from mjquad.result import Obstacle
-from mjquad.sensing import RayFan
+from mjquad import sim
+from mjquad.io import scenario
+from mjquad.state import Obstacle
+from mjquad.team.avoidance import AvoidanceConfig, Guide
+from mjquad.team.mission import Mission
+from mjquad.team.sensing import RayFan
 from tests.util import air_state, make_env
 
 
 def test_rays_measure_the_distance_to_an_obstacle_face_and_ignore_drones():
     from dm_control import mjcf
 
-    from mjquad.arena import TeamArena
+    from mjquad.physics.arena import TeamArena
 
     arena = TeamArena(n_drones=2, physics_timestep_s=0.005,
                       obstacles=(Obstacle("box", (10.0, 0.0, 5.0), (2.0, 4.0, 10.0)),))
@@ -141,7 +142,7 @@ def test_recording_of_the_obstacle_run(tmp_path, paper_run):
 
     from rerun.chunk import RrdReader
 
-    from mjquad.recording import write_rrd
+    from mjquad.io.recording import write_rrd
 
     r, _ = paper_run
     out = write_rrd(r, tmp_path / "obstacle.rrd")

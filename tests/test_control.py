@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from mjquad import gains, scenario, sim
-from mjquad.control.base import Reference
+from mjquad import sim
 from mjquad.control.design import chain_poles, pid_pole_placement
-from mjquad.team import euler_zyx
+from mjquad.io import gains, scenario
+from mjquad.physics.rotations import euler_zyx
+from mjquad.state import Reference
 from tests.util import AttitudeOnly, air_state, fast_rotor_model, make_env
 
 FULL = ("ground_effect", "body_drag", "rotor_inertia")

@@ -5,10 +5,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mjquad import scenario, sim
-from mjquad.sensors import SensorSuite
-from mjquad.team import euler_zyx
-from mjquad.wind import DrydenTurbulence, GustWind
+from mjquad import sim
+from mjquad.io import scenario
+from mjquad.physics.rotations import euler_zyx
+from mjquad.physics.sensors import SensorSuite
+from mjquad.physics.wind import DrydenTurbulence, GustWind
 from tests.util import air_state
 
 

@@ -5,9 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mjquad import formation as fm
-from mjquad import scenario, sim
-from mjquad.comms import Link, LinkConfig
+from mjquad import sim
+from mjquad.io import scenario
+from mjquad.team import formation as fm
+from mjquad.team.comms import Link, LinkConfig
 
 
 @pytest.mark.parametrize("shape,sizes", [("line", [1, 2, 3, 6]), ("column", [2, 5]),

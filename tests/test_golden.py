@@ -51,7 +51,8 @@ def test_golden_set_covers_every_builtin_scenario_and_controller():
 @pytest.mark.slow
 @pytest.mark.parametrize(("name", "controller"), _cases())
 def test_metrics_match_the_golden_run(name, controller):
-    from mjquad import metrics, scenario, sim
+    from mjquad import sim
+    from mjquad.io import metrics, scenario
 
     result = sim.run(scenario.load(name), controller=controller, seed=0)
     got = json.loads(json.dumps(metrics._clean(result.metrics)))

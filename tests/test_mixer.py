@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mjquad.mixer import Mixer
+from mjquad.physics.mixer import Mixer
 from tests.util import air_state, make_env
 
 
@@ -27,7 +27,7 @@ def test_round_trip_is_exact_inside_the_limits(mixer):
     U = mixer.u_from_thrust(T)
     np.testing.assert_allclose(mixer.thrust_from_u(U), T, rtol=1e-12, atol=1e-12)
     speeds = mixer.speeds_from_u(U)
-    from mjquad import thrust
+    from mjquad.physics import thrust
     np.testing.assert_allclose(thrust.evaluate(mixer.params.thrust_poly, speeds), T, atol=1e-9)
     assert mixer.saturations == 0
 

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjquad import thrust
-from mjquad.aero import AeroInput, BodyDrag, GroundEffect, RotorInertia
+from mjquad.physics import thrust
+from mjquad.physics.aero import AeroInput, BodyDrag, GroundEffect, RotorInertia
 from mjquad.resources import os4_model_path
 from tests.util import air_state, make_env
 
@@ -190,7 +190,8 @@ def test_closed_loop_converges_at_first_order_in_dt():
     """Semi-implicit Euler is first order: halving dt halves the trajectory error."""
     import dataclasses
 
-    from mjquad import scenario, sim
+    from mjquad import sim
+    from mjquad.io import scenario
 
     base = scenario.load("hover")
     z = {}

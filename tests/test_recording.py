@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mjquad.recording import recording_id, write_rrd
-from mjquad.result import Event, Obstacle, Result, Trajectory
+from mjquad.io.recording import recording_id, write_rrd
+from mjquad.io.result import Result, Trajectory
+from mjquad.state import Event, Obstacle
 
 N_DRONES = 3
 N_SAMPLES = 50

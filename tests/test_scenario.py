@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from mjquad import scenario
+from mjquad.io import scenario
 from mjquad.resources import scenario_dir
 
 BUILT_IN = sorted(p.stem for p in scenario_dir().glob("*.toml"))

@@ -5,7 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mjquad import scenario, sim
+from mjquad import sim
+from mjquad.io import scenario
 from mjquad.resources import scenario_dir
 
 BUILT_IN = sorted(p.stem for p in scenario_dir().glob("*.toml"))

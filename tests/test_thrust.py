@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjquad import thrust
+from mjquad.physics import thrust
 from mjquad.resources import os4_model_path, thrust_table_path
 
 

@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from mjquad import gains, tuning
+from mjquad import tuning
+from mjquad.io import gains
 
 
 @pytest.fixture(scope="module")

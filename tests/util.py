@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 from dm_control import composer
 
-from mjquad import aero
-from mjquad.arena import TeamArena
-from mjquad.control.base import Reference
+from mjquad.physics import aero
+from mjquad.physics.arena import TeamArena
+from mjquad.physics.rotations import quat_from_euler_zyx
+from mjquad.state import Reference, TeamState
 from mjquad.task import TeamTask
-from mjquad.team import TeamState, quat_from_euler_zyx
 
 
 def air_state(p_W, rpy=None, v_W=None, w_B=None) -> TeamState:

@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from mjquad.figures import MissingDependencyError
+from mjquad.io.figures import MissingDependencyError
 
 EXIT_OK, EXIT_USAGE, EXIT_RUN_FAILED = 0, 2, 3
 
@@ -84,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from mjquad import metrics, scenario, sim
+    from mjquad import sim
+    from mjquad.io import metrics, scenario
 
     if args.seed is not None and args.seed < 0:
         raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
@@ -101,7 +102,7 @@ def _simulate(args: argparse.Namespace) -> int:
     result = sim.execute(built, seed=seed)
     written = [_write(lambda: metrics.write_json(result.metrics, mjson), mjson)]
     if not args.no_record:
-        from mjquad.recording import write_rrd
+        from mjquad.io.recording import write_rrd
 
         written.append(_write(lambda: write_rrd(result, rrd), rrd))
     print(_summary(result))
@@ -150,7 +151,8 @@ def _summary(result) -> str:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from mjquad import figures, metrics, scenario, sim
+    from mjquad import sim
+    from mjquad.io import figures, metrics, scenario
 
     if args.seed is not None and args.seed < 0:
         raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
@@ -182,8 +184,8 @@ def _compare(args: argparse.Namespace) -> int:
 def _tune(args: argparse.Namespace) -> int:
     import time
 
-    from mjquad import gains as gains_mod
     from mjquad import tuning
+    from mjquad.io import gains as gains_mod
 
     if args.seed < 0:
         raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
@@ -239,7 +241,7 @@ def _tune(args: argparse.Namespace) -> int:
 def _fit_thrust(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from mjquad import thrust
+    from mjquad.physics import thrust
     from mjquad.resources import os4_model_path, thrust_table_path
 
     table = thrust.load_table(args.table or thrust_table_path())
@@ -264,7 +266,7 @@ def _fit_thrust(args: argparse.Namespace) -> int:
 
 
 def _scenarios() -> int:
-    from mjquad import scenario
+    from mjquad.io import scenario
     from mjquad.resources import scenario_dir
 
     for path in sorted(scenario_dir().glob("*.toml")):

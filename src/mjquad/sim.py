@@ -11,26 +11,28 @@ import numpy as np
 from dm_control import composer
 from dm_control.rl import control
 
-from mjquad import aero, formation
-from mjquad import gains as gains_mod
-from mjquad import metrics as metrics_mod
-from mjquad.arena import TeamArena
-from mjquad.avoidance import AvoidanceConfig
-from mjquad.comms import LinkConfig
 from mjquad.control.backstepping import BacksteppingController
 from mjquad.control.base import Controller
 from mjquad.control.pid import PIDController
-from mjquad.leader_follower import LeaderFollower
-from mjquad.mission import Mission
-from mjquad.result import Result
-from mjquad.scenario import Scenario, ScenarioError
-from mjquad.sensing import RayFan
-from mjquad.sensors import SensorSuite
-from mjquad.slots import Plan
+from mjquad.io import gains as gains_mod
+from mjquad.io import metrics as metrics_mod
+from mjquad.io.result import Result
+from mjquad.io.scenario import Scenario, ScenarioError
+from mjquad.physics import aero
+from mjquad.physics.arena import TeamArena
+from mjquad.physics.rotations import quat_from_euler_zyx
+from mjquad.physics.sensors import SensorSuite
+from mjquad.physics.vehicle import VehicleParams
+from mjquad.physics.wind import ConstantWind, DrydenTurbulence, GustWind
+from mjquad.state import TeamState
 from mjquad.task import DivergenceError, TeamTask
-from mjquad.team import TeamState, quat_from_euler_zyx
-from mjquad.vehicle import VehicleParams
-from mjquad.wind import ConstantWind, DrydenTurbulence, GustWind
+from mjquad.team import formation
+from mjquad.team.avoidance import AvoidanceConfig
+from mjquad.team.comms import LinkConfig
+from mjquad.team.leader_follower import LeaderFollower
+from mjquad.team.mission import Mission
+from mjquad.team.sensing import RayFan
+from mjquad.team.slots import Plan
 
 
 class UnsupportedError(ScenarioError):
@@ -126,7 +128,7 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
         controller: Overrides ``[controller] type``.
         gains: Overrides ``[controller] gains`` (preset name or TOML path).
         seed: Overrides the scenario's seed.
-        linear_transmission: See :mod:`mjquad.vehicle`.
+        linear_transmission: See :mod:`mjquad.physics.vehicle`.
 
     Raises:
         ScenarioError: for unsupported features; GainsError for a bad gain file.
@@ -274,7 +276,7 @@ def execute_from_current(b: Built, *, seed: int) -> Result:
                   "rotor_thrust_saturations": task.rotors.thrust_saturations,
                   "mixer_saturations": task.mixer.saturations},
     )
-    from mjquad import metrics
+    from mjquad.io import metrics
 
     return metrics.attach(result, b)
 

@@ -16,16 +16,17 @@ import numpy as np
 from dm_control import composer
 from dm_control.composer.observation import observable
 
-from mjquad import thrust as thrust_poly
-from mjquad.aero import AeroInput
-from mjquad.arena import TeamArena
-from mjquad.control.base import Controller, Measurement, Reference
-from mjquad.log import TrajectoryLog
-from mjquad.mixer import Mixer
-from mjquad.result import Event
-from mjquad.rotor import RotorBank
-from mjquad.team import TeamState, TeamView, euler_rates, euler_zyx, quat_to_rotmat
-from mjquad.vehicle import VehicleParams
+from mjquad.control.base import Controller
+from mjquad.io.log import TrajectoryLog
+from mjquad.physics import thrust as thrust_poly
+from mjquad.physics.aero import AeroInput
+from mjquad.physics.arena import TeamArena
+from mjquad.physics.mixer import Mixer
+from mjquad.physics.rotations import euler_rates, euler_zyx, quat_to_rotmat
+from mjquad.physics.rotor import RotorBank
+from mjquad.physics.vehicle import VehicleParams
+from mjquad.physics.view import TeamView
+from mjquad.state import Event, Measurement, Reference, TeamState
 
 #: A plain reference source: (t_s, state) -> per-drone Reference. Richer sources (the
 #: leader–follower logic) also have ``reset(rng, state)``, take the active mask as a third
@@ -79,10 +80,10 @@ class TeamTask(composer.Task):
                 thrust is m g / 4 (a team that starts in the air).
             seed: Seed of the episode's ``np.random.Generator`` (radio losses, sensor noise);
                 composer's own ``random_state`` is not used.
-            sensor: Obstacle sensor (:class:`mjquad.sensing.RayFan`) whose hits go to the
+            sensor: Obstacle sensor (:class:`mjquad.team.sensing.RayFan`) whose hits go to the
                 reference source's ``sense``; None for none.
             sensors: Builds the controllers' sensors from (n, rng)
-                (:class:`mjquad.sensors.SensorSuite`); None for perfect measurements.
+                (:class:`mjquad.physics.sensors.SensorSuite`); None for perfect measurements.
             end_on_crash: End the episode when a drone crashes (else cut that drone's motors
                 and go on: batched tuning, where each drone is a separate candidate).
         """

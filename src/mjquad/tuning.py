@@ -28,10 +28,10 @@ import numpy as np
 from dm_control import mjcf
 
 from mjquad import sim
-from mjquad.arena import TeamArena
-from mjquad.control.base import Reference
+from mjquad.physics.arena import TeamArena
+from mjquad.physics.rotations import euler_zyx, quat_from_euler_zyx
+from mjquad.state import Reference, TeamState
 from mjquad.task import TeamTask
-from mjquad.team import TeamState, euler_zyx, quat_from_euler_zyx
 
 OVERSHOOT_WEIGHT = 5.0
 UNSTABLE_PENALTY = 100.0
@@ -174,7 +174,7 @@ class Evaluator:
 
     def step_metrics(self, gains) -> dict[str, dict]:
         """Rise time, overshoot, settling time and MSE of each test for one gain set."""
-        from mjquad.stepresponse import step_metrics
+        from mjquad.io.stepresponse import step_metrics
 
         run = self._rollout(encode(gains, self.genes)[None], base=gains)
         return {name: step_metrics(run["t"], run["y"][:, k], run["start"][k] + run["step"][k],

@@ -29,16 +29,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mjquad.aero import RPM_TO_RADPS
-from mjquad.control.base import (
-    Measurement,
-    Reference,
-    collective_thrust,
-    desired_attitude,
-    gain_rows,
-    wrap_angle,
-)
-from mjquad.vehicle import VehicleParams
+from mjquad.control.base import collective_thrust, desired_attitude, gain_rows, wrap_angle
+from mjquad.physics.aero import RPM_TO_RADPS
+from mjquad.physics.vehicle import VehicleParams
+from mjquad.state import Measurement, Reference
 
 VARIANTS = ("bouabdallah", "integral")
 

@@ -2,58 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
-from mjquad.vehicle import VehicleParams
-
-
-@dataclass(frozen=True)
-class Reference:
-    """Per-drone reference.
-
-    Attributes:
-        p_W: Desired positions, world frame, (N, 3), m.
-        v_W: Desired velocities, (N, 3), m/s.
-        a_W: Desired accelerations (feed-forward), (N, 3), m/s^2.
-        yaw_rad: Desired heading, (N,), rad.
-    """
-
-    p_W: np.ndarray
-    v_W: np.ndarray
-    a_W: np.ndarray
-    yaw_rad: np.ndarray
-
-    @classmethod
-    def hold(cls, p_W: np.ndarray, yaw_rad: np.ndarray | None = None) -> Reference:
-        """Hold positions ``p_W`` (N, 3) with zero velocity and acceleration."""
-        p = np.asarray(p_W, dtype=float)
-        n = p.shape[0]
-        return cls(p, np.zeros((n, 3)), np.zeros((n, 3)),
-                   np.zeros(n) if yaw_rad is None else np.asarray(yaw_rad, float))
-
-
-@dataclass(frozen=True)
-class Measurement:
-    """What a drone's controller sees of itself (noisy when sensors say so).
-
-    Attributes:
-        p_W: Position, (N, 3), m.
-        v_W: Velocity, (N, 3), m/s.
-        rpy_rad: Roll, pitch, yaw (Z-Y-X), (N, 3), rad.
-        rpy_rate_radps: Euler angle rates, (N, 3), rad/s.
-        w_B: Body angular velocity (gyro), (N, 3), rad/s.
-        rotor_speed_rpm: Rotor speeds, (N, 4), RPM.
-    """
-
-    p_W: np.ndarray
-    v_W: np.ndarray
-    rpy_rad: np.ndarray
-    rpy_rate_radps: np.ndarray
-    w_B: np.ndarray
-    rotor_speed_rpm: np.ndarray
+from mjquad.physics.vehicle import VehicleParams
+from mjquad.state import Measurement, Reference
 
 
 class Controller(Protocol):

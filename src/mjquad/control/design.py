@@ -23,7 +23,7 @@ from math import comb
 import numpy as np
 
 from mjquad.control.pid import PIDGains
-from mjquad.vehicle import VehicleParams
+from mjquad.physics.vehicle import VehicleParams
 
 
 def chain_poles(tau: float, K: float, bW: float, kp: float, kd: float) -> np.ndarray:
@@ -56,7 +56,7 @@ def pid_pole_placement(params: VehicleParams, *, max_tilt_rad: float = 0.35,
 
 def print_default() -> None:
     """Prints the default PID gains of the shipped OS4 model as a gain-file table."""
-    from mjquad.gains import dump
-    from mjquad.vehicle import shipped_params
+    from mjquad.io.gains import dump
+    from mjquad.physics.vehicle import shipped_params
 
     print(dump("pid", pid_pole_placement(shipped_params())), end="")

@@ -23,15 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mjquad.control.base import (
-    Measurement,
-    Reference,
-    collective_thrust,
-    desired_attitude,
-    gain_rows,
-    wrap_angle,
-)
-from mjquad.vehicle import VehicleParams
+from mjquad.control.base import collective_thrust, desired_attitude, gain_rows, wrap_angle
+from mjquad.physics.vehicle import VehicleParams
+from mjquad.state import Measurement, Reference
 
 READINGS = ("eq64", "rate")
 _FIRST, _SECOND = np.array([1, 0, 0]), np.array([2, 2, 1])

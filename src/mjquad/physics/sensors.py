@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mjquad.control.base import Measurement
-from mjquad.team import TeamState, euler_rates, euler_zyx
+from mjquad.physics.rotations import euler_rates, euler_zyx
+from mjquad.state import Measurement, TeamState
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mjquad.control.base import Reference
+from mjquad.state import Reference
 
 
 class Mission:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mjquad import thrust as thrust_poly
-from mjquad.vehicle import ROTORS, VehicleParams
+from mjquad.physics import thrust as thrust_poly
+from mjquad.physics.vehicle import ROTORS, VehicleParams
 
 
 class RotorBank:

@@ -25,9 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.cluster.hierarchy import fcluster, linkage
 
-from mjquad.control.base import Reference
-from mjquad.mission import Mission
-from mjquad.result import Event
+from mjquad.state import Event, Reference
+from mjquad.team.mission import Mission
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,12 @@ from collections.abc import Sequence
 import numpy as np
 from dm_control import composer
 
-from mjquad.result import Obstacle
-from mjquad.sensing import OBSTACLE_GROUP
-from mjquad.vehicle import Quadrotor
+from mjquad.physics.vehicle import Quadrotor
+from mjquad.state import Obstacle
 
 INTEGRATORS = ("Euler", "implicitfast", "implicit")
+#: Geom group of the obstacles (what the ray sensors see).
+OBSTACLE_GROUP = 1
 
 
 class TeamArena(composer.Arena):
@@ -19,7 +20,7 @@ class TeamArena(composer.Arena):
 
     The world, not the vehicle, owns timestep, integrator and gravity (an attached model's
     ``<option>`` is dropped by MuJoCo). MuJoCo's own fluid model is switched off (density and
-    viscosity 0) because the body drag of :mod:`mjquad.aero` is the model used; air density
+    viscosity 0) because the body drag of :mod:`mjquad.physics.aero` is the model used; air density
     and wind are therefore world properties held by the task's aerodynamics.
     """
 
@@ -44,7 +45,7 @@ class TeamArena(composer.Arena):
             obstacles: Static boxes and cylinders standing in the world.
             integrator: One of :data:`INTEGRATORS` (RK4 is excluded: dm_control's stepping
                 keeps kinematics current with mj_step2/mj_step1, which RK4 does not support).
-            linear_transmission: See :mod:`mjquad.vehicle`.
+            linear_transmission: See :mod:`mjquad.physics.vehicle`.
             visual_geoms: Keep the vehicles' visual-only geoms (for MuJoCo rendering).
             model_path: Vehicle MJCF; defaults to the shipped `os4.xml`.
             floor_size_m: Half-extent of the floor plane, m.

@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mjquad import formation as fm
+from mjquad.team import formation as fm
 
 
 @dataclass(frozen=True)
@@ -18,7 +18,7 @@ class Plan:
     """The formation part of a scenario.
 
     Attributes:
-        shape: Initial shape (:data:`mjquad.formation.SHAPES`).
+        shape: Initial shape (:data:`mjquad.team.formation.SHAPES`).
         spacing_m: Shape scale, m.
         custom_m: Offsets for ``custom``, (N, 3) m, or None.
         schedule: (at_s, shape) reconfigurations, in time order.

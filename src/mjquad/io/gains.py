@@ -7,9 +7,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from mjquad import tomlfile
 from mjquad.control.backstepping import BacksteppingGains
 from mjquad.control.pid import PIDGains
+from mjquad.io import tomlfile
 from mjquad.resources import resource
 
 

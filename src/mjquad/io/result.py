@@ -11,40 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from mjquad.state import Event, Obstacle
+
 #: Run outcomes, as written to the metrics JSON.
 STATUSES = ("completed", "collision", "crashed", "diverged", "blocked")
-
-
-@dataclass(frozen=True)
-class Obstacle:
-    """A static obstacle standing on the floor.
-
-    Attributes:
-        shape: ``"box"`` or ``"cylinder"``.
-        center_m: Centre of the solid in the world frame, shape (3,), m.
-        size_m: Box: full extents (x, y, z) in m. Cylinder: (radius, height) in m.
-    """
-
-    shape: str
-    center_m: tuple[float, float, float]
-    size_m: tuple[float, ...]
-
-
-@dataclass(frozen=True)
-class Event:
-    """Something that happened during a run (reconfiguration, failure, collision, ...).
-
-    Attributes:
-        t_s: Simulation time, s.
-        kind: Short machine-readable tag, e.g. ``"collision"``.
-        drone: Index of the drone concerned, or None for the team.
-        message: Human-readable sentence.
-    """
-
-    t_s: float
-    kind: str
-    drone: int | None
-    message: str
 
 
 @dataclass(frozen=True)
@@ -115,7 +85,7 @@ class Result:
         control_timestep_s: Controller period, s.
         wall_time_s: Wall-clock time of the stepping loop, s.
         counters: Named counts, e.g. rotor command saturations.
-        metrics: Filled by :func:`mjquad.metrics.compute`.
+        metrics: Filled by :func:`mjquad.io.metrics.compute`.
         annotations: What recorders may draw beyond the trajectory: ``sensed`` (list of
             (t_s, (k, 3) hit points)), ``detours`` (planned half circles), ``zone_radius_m``.
     """

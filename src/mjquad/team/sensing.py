@@ -10,8 +10,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from mjquad.physics.arena import OBSTACLE_GROUP
+
 #: MJCF geom group of the arena's obstacles; the rays are masked to it.
-OBSTACLE_GROUP = 1
 
 
 class RayFan:

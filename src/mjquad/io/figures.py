@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjquad.result import Result
+from mjquad.io.result import Result
 
 
 class MissingDependencyError(RuntimeError):

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from mjquad.control.base import Reference
-from mjquad.result import Trajectory
-from mjquad.rotor import RotorBank
-from mjquad.team import TeamState
+from mjquad.io.result import Trajectory
+from mjquad.physics.rotor import RotorBank
+from mjquad.state import Reference, TeamState
 
 _FIELDS = ("t_s", "p_W", "q_WB", "v_W", "w_B", "p_ref_W", "yaw_ref_rad", "u", "rotor_cmd_rpm",
            "rotor_speed_rpm", "thrust_n", "active", "z_meas_m", "slot_W", "leader", "wind_W",

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mjquad import tomlfile
+from mjquad.io import tomlfile
 from mjquad.resources import scenario_dir
-from mjquad.result import Obstacle
+from mjquad.state import Obstacle
 
 CONTROLLERS = ("pid", "backstepping")
 WIND_KINDS = ("none", "constant", "gusts", "turbulence")
@@ -385,7 +385,7 @@ def _cross_checks(sc: Scenario, fail: Callable[[str, Any, str], ScenarioError]) 
     if sc.comms.timeout_s <= sc.comms.latency_s:
         raise fail("comms.timeout_s", sc.comms.timeout_s,
                    f"must exceed comms.latency_s = {sc.comms.latency_s}")
-    from mjquad import formation as fm
+    from mjquad.team import formation as fm
 
     if t.formation != "custom" and not fm.admits(t.formation, t.size):
         try:

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from mjquad.vehicle import VehicleParams
+from mjquad.physics.vehicle import VehicleParams
 
 RPM_TO_RADPS = 2.0 * np.pi / 60.0
 

@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from mjquad.result import Obstacle, Result
-from mjquad.stepresponse import step_metrics
+from mjquad.io.result import Result
+from mjquad.io.stepresponse import step_metrics
+from mjquad.state import Obstacle
 
 
 def obstacle_distance(p_W: np.ndarray, ob: Obstacle) -> np.ndarray:

@@ -1,7 +1,7 @@
 """Decentralised leader–follower references with Reynolds' rules, reconfiguration and failures.
 
 Each control step:
-  1. every running member broadcasts its state over the :class:`~mjquad.comms.Link` (the
+  1. every running member broadcasts its state over the :class:`~mjquad.team.comms.Link` (the
      leader's message also carries the slot table and the formation heading);
   2. each member decides who leads from what it heard: the first member alive in its view in
      the succession order (the scenario's leader, then the others by index);
@@ -19,14 +19,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from mjquad import formation as fm
-from mjquad.avoidance import AvoidanceConfig, Guide
-from mjquad.comms import Link, LinkConfig
-from mjquad.control.base import Reference
-from mjquad.mission import Mission
-from mjquad.result import Event
-from mjquad.slots import Broadcast, LeaderMsg, Plan, SlotTable
-from mjquad.team import TeamState
+from mjquad.state import Event, Reference, TeamState
+from mjquad.team import formation as fm
+from mjquad.team.avoidance import AvoidanceConfig, Guide
+from mjquad.team.comms import Link, LinkConfig
+from mjquad.team.mission import Mission
+from mjquad.team.slots import Broadcast, LeaderMsg, Plan, SlotTable
 
 FALLBACK_SHAPE = "wedge"
 

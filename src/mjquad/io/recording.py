@@ -1,4 +1,4 @@
-"""Rerun recorder: writes a :class:`~mjquad.result.Result` as a rerun ``.rrd`` file.
+"""Rerun recorder: writes a :class:`~mjquad.io.result.Result` as a rerun ``.rrd`` file.
 
 Everything is logged on one duration timeline, ``sim_time`` (simulation time, s), mostly with
 ``send_columns`` so that long runs of large teams stay fast. World frame, z up, metres.
@@ -37,7 +37,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from mjquad.result import Obstacle, Result
+from mjquad.io.result import Result
+from mjquad.state import Obstacle
 
 #: Name of the (duration) timeline, in seconds of simulated time.
 TIMELINE = "sim_time"
