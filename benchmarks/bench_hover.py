@@ -59,7 +59,7 @@ def main() -> None:
             sc = dataclasses.replace(base, duration_s=args.duration,
                                      team=dataclasses.replace(base.team, size=n, spacing_m=3.0))
             built = sim.build(sc, linear_transmission=linear)
-            result = sim.execute(built, seed=0)
+            result = sim.execute(built)
             rtf = result.sim_time_s / result.wall_time_s
             model = built.env.physics.model.ptr
             bare = bare_step_rate(model, built.task, min(result.physics_steps, 20000))

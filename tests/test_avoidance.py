@@ -10,8 +10,7 @@ from mjquad.io import scenario
 from mjquad.state import Obstacle
 from mjquad.team.avoidance import AvoidanceConfig, Guide
 from mjquad.team.mission import Mission
-from mjquad.team.sensing import RayFan
-from tests.util import air_state, make_env
+from mjquad.team.sensing import NoObstacleSensor, RayFan
 
 
 def test_rays_measure_the_distance_to_an_obstacle_face_and_ignore_drones():
@@ -48,7 +47,7 @@ def test_without_obstacles_the_guide_is_the_nominal_mission():
 def test_without_obstacles_references_are_untouched():
     sc = dataclasses.replace(scenario.load("free"), duration_s=60.0)
     built = sim.build(sc)
-    r = sim.execute(built, seed=0)
+    r = sim.execute(built)
     lead = r.trajectory.leader
     assert np.all(lead == 0)
     # The leader's reference is the mission's point (rate limits inactive on a smooth path).
@@ -128,9 +127,8 @@ def test_a_wall_ends_the_run_as_blocked_not_through_it():
 def test_avoidance_uses_only_what_the_rays_sense():
     """With the rangefinders switched off the team flies into the obstacle: the avoidance logic
     never reads the obstacle list."""
-    built = sim.build(scenario.load("obstacle"))
-    built.task._sensor = None
-    r = sim.execute(built, seed=0)
+    built = sim.build(scenario.load("obstacle"), parts={"obstacle_sensor": NoObstacleSensor()})
+    r = sim.execute(built)
     assert r.status == "collision"
     assert not any(e.kind == "rescue" for e in r.events)
 
@@ -152,9 +150,3 @@ def test_recording_of_the_obstacle_run(tmp_path, paper_run):
         assert p in paths
     rerun = Path(sys.executable).parent / "rerun"
     assert subprocess.run([str(rerun), "rrd", "verify", str(out)]).returncode == 0
-
-
-def test_make_env_unaffected_by_avoidance():
-    # The physics-level environment (no reference source with a sensor) still hovers.
-    env, task = make_env(air_state([[0, 0, 10.0]]), rotor_rpm="hover")
-    assert task._sensor is None

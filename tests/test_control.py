@@ -22,17 +22,17 @@ def attitude_run(ctrl, preset, *, rpy0, rpy_d, T, dt=0.005, cdt=0.01, model_path
                  effects=FULL):
     env, task = make_env(air_state([[0, 0, 10.0]], rpy=[rpy0]), dt=dt, control_dt=cdt,
                          rotor_rpm="hover", effects=effects, model_path=model_path,
-                         duration=T + 1)
-    inner = sim.make_controller(ctrl, preset, task.params)
-    task._controller = AttitudeOnly(inner, rpy_d)
-    task._controller.reset(1)
+                         duration=T + 1,
+                         controller=lambda p: AttitudeOnly(sim.make_controller(ctrl, preset, p),
+                                                           rpy_d))
+    inner = task.parts.controller.inner
     rpy, V = [], []
     for _ in range(int(round(T / cdt))):
         env.step(np.zeros(0))
         s = task.view.state(env.physics)
         rpy.append(euler_zyx(s.q_WB)[0])
         if hasattr(inner, "lyapunov"):
-            V.append(inner.lyapunov(task._measure(s), np.atleast_2d(rpy_d)).sum())
+            V.append(inner.lyapunov(task.measurement(env.physics), np.atleast_2d(rpy_d)).sum())
         if task.status != "completed":
             break
     return np.array(rpy), np.array(V), task
@@ -44,7 +44,7 @@ def test_hover_equilibrium_commands_exactly_mg_and_zero_moments(ctrl, preset):
     env, task = make_env(state, rotor_rpm="hover")
     c = sim.make_controller(ctrl, preset, task.params)
     c.reset(1)
-    u = c.compute(task._measure(task.view.state(env.physics)), Reference.hold(state.p_W), 0.01)
+    u = c.compute(task.measurement(env.physics), Reference.hold(state.p_W), 0.01)
     p = task.params
     assert u[0, 0] == pytest.approx(p.mass_kg * p.gravity_mps2, rel=1e-12)
     np.testing.assert_allclose(u[0, 1:], 0.0, atol=1e-12)
@@ -131,9 +131,8 @@ def test_backstepping_lyapunov_with_the_real_rotor_lag_is_not_monotone():
 def test_recovery_from_45_degrees_roll_and_pitch(ctrl):
     """The thesis's test: both controllers level the vehicle and hold its position."""
     env, task = make_env(air_state([[0, 0, 10.0]], rpy=[[np.pi / 4, np.pi / 4, 0]]),
-                         rotor_rpm="hover", effects=FULL, duration=20.0)
-    task._controller = sim.make_controller(ctrl, "default", task.params)
-    task._controller.reset(1)
+                         rotor_rpm="hover", effects=FULL, duration=20.0,
+                         controller=lambda p: sim.make_controller(ctrl, "default", p))
     traj = []
     for _ in range(1500):
         env.step(np.zeros(0))
@@ -173,8 +172,8 @@ def test_team_controller_equals_single_drone_controllers(ctrl, preset):
     state = air_state(p, rpy=rng.uniform(-0.3, 0.3, (n, 3)), v_W=rng.uniform(-1, 1, (n, 3)),
                       w_B=rng.uniform(-0.5, 0.5, (n, 3)))
     env, task = make_env(state, rotor_rpm="hover")
-    task.rotors.speed_rpm[:] = rng.uniform(2500, 3200, (n, 4))
-    meas = task._measure(task.view.state(env.physics))
+    task.rotors.reset(rng.uniform(2500, 3200, (n, 4)))
+    meas = task.measurement(env.physics)
     ref = Reference(rng.uniform(-5, 5, (n, 3)), rng.uniform(-1, 1, (n, 3)),
                     rng.uniform(-1, 1, (n, 3)), rng.uniform(-1, 1, n))
     team = sim.make_controller(ctrl, preset, task.params)

@@ -13,15 +13,15 @@ from mjquad.physics.wind import DrydenTurbulence, GustWind
 from tests.util import air_state
 
 
-def _suite(seed, sigma=0.05, n=4, **kw):
-    return SensorSuite(n, control_dt_s=0.01, altitude_noise_std_m=sigma,
-                       rng=np.random.default_rng(seed), **kw)
+def _suite(seed, state, sigma=0.05, **kw):
+    s = SensorSuite(control_dt_s=0.01, altitude_noise_std_m=sigma, **kw)
+    s.reset(np.random.default_rng(seed), state)
+    return s
 
 
 def test_altitude_noise_matches_its_sigma():
     state = air_state(np.tile([0.0, 0.0, 5.0], (4, 1)))
-    s = _suite(11)
-    s.reset(state)
+    s = _suite(11, state)
     z = np.array([s.measure(state, np.zeros((4, 4))).p_W[:, 2] for _ in range(5000)]).ravel()
     e = z - 5.0
     n = e.size
@@ -32,9 +32,7 @@ def test_altitude_noise_matches_its_sigma():
 
 def test_same_seed_same_noise():
     state = air_state(np.tile([0.0, 0.0, 5.0], (4, 1)))
-    a, b, c = _suite(3), _suite(3), _suite(4)
-    for s in (a, b, c):
-        s.reset(state)
+    a, b, c = _suite(3, state), _suite(3, state), _suite(4, state)
     za = [a.measure(state, np.zeros((4, 4))).p_W[:, 2] for _ in range(10)]
     zb = [b.measure(state, np.zeros((4, 4))).p_W[:, 2] for _ in range(10)]
     zc = [c.measure(state, np.zeros((4, 4))).p_W[:, 2] for _ in range(10)]
@@ -67,9 +65,9 @@ def test_gyro_integration_drifts_at_the_rate_of_its_bias():
     sc = dataclasses.replace(base, duration_s=10.0,
                              sensors=scenario.Sensors(gyro_bias_radps=(0.0, 0.0, bias)))
     built = sim.build(sc)
-    sim.execute(built, seed=0)
+    sim.execute(built)
     task = built.task
-    est = euler_zyx(task.sensors.q_est)[0, 2]
+    est = euler_zyx(task.parts.sensors.q_est)[0, 2]
     true = euler_zyx(task.view.state(built.env.physics).q_WB)[0, 2]
     # The estimate integrates the bias: it leads the truth by bias * t (t = 10 s, the final
     # propagation included), so the controller turns the vehicle by -bias * t.

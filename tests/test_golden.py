@@ -55,7 +55,7 @@ def test_metrics_match_the_golden_run(name, controller):
     from mjquad.io import metrics, scenario
 
     result = sim.run(scenario.load(name), controller=controller, seed=0)
-    got = json.loads(json.dumps(metrics._clean(result.metrics)))
+    got = json.loads(json.dumps(metrics.clean(metrics.compute(result))))
     want = json.loads((GOLDEN / f"{name}_{controller}.json").read_text())
     diffs: list[str] = []
     _compare(got, want, f"{name}/{controller}", diffs)

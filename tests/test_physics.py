@@ -58,10 +58,10 @@ def test_each_rotor_alone_gives_the_predicted_moments(rotor, linear):
     physics = env.physics
     p = task.params
     T = 2.0
-    task.rotors.speed_rpm[:] = 0.0
-    task.rotors.speed_rpm[0, rotor] = float(thrust.invert(p.thrust_poly, T))
-    task.rotors.cmd_rpm[:] = task.rotors.speed_rpm
-    task.before_substep(physics, None, None)
+    rpm = np.zeros((1, 4))
+    rpm[0, rotor] = float(thrust.invert(p.thrust_poly, T))
+    task.rotors.reset(rpm)
+    task.apply_rotor_forces(physics)
     mujoco.mj_forward(physics.model.ptr, physics.data.ptr)
     alpha_B = physics.data.qacc[task.view.qvel_idx[0, 3:]]
     acc_W = physics.data.qacc[task.view.qvel_idx[0, :3]]
@@ -111,13 +111,12 @@ def test_ground_effect_in_flight_lifts_more_near_the_floor():
     high, t_high = make_env(air_state([[0, 0, 10.0]]), effects=("ground_effect",))
     low, t_low = make_env(air_state([[0, 0, 0.2]]), effects=("ground_effect",))
     for env, task in ((high, t_high), (low, t_low)):
-        task.rotors.speed_rpm[:] = 3000.0
-        task.rotors.cmd_rpm[:] = 3000.0
-        task.before_substep(env.physics, None, None)
+        task.rotors.reset(np.full((1, 4), 3000.0))
+        task.apply_rotor_forces(env.physics)
     ge = GroundEffect(t_low.params)
     expected = (ge.ratio(t_low.view.rotor_height(low.physics)[0])
                 / ge.ratio(t_high.view.rotor_height(high.physics)[0]))
-    np.testing.assert_allclose(t_low._thrust[0] / t_high._thrust[0], expected, rtol=1e-9)
+    np.testing.assert_allclose(t_low.thrust_n[0] / t_high.thrust_n[0], expected, rtol=1e-9)
 
 
 def test_body_drag_at_a_known_airspeed():

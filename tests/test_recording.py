@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mjquad.io.recording import recording_id, write_rrd
-from mjquad.io.result import Result, Trajectory
+from mjquad.io.result import Result, Route, Trajectory
 from mjquad.state import Event, Obstacle
 
 N_DRONES = 3
@@ -70,6 +70,8 @@ def _result() -> Result:
         physics_timestep_s=0.002,
         control_timestep_s=0.02,
         wall_time_s=0.1,
+        route=Route(start_m=(0.0, 0.0), altitude_m=0.5),
+        initial_p_W=p[0],
         metrics={"rmse_m": 0.1},
     )
 

@@ -33,7 +33,7 @@ def test_hover_takes_off_and_holds_the_altitude(hover):
 
 def test_hover_raises_no_mujoco_warnings():
     built = sim.build(dataclasses.replace(scenario.load("hover"), duration_s=3.0))
-    sim.execute(built, seed=0)
+    sim.execute(built)
     assert np.all(built.env.physics.data.warning.number == 0)
 
 
@@ -82,6 +82,6 @@ def test_divergence_names_the_drone():
         env.step(np.zeros(0))
     assert env.physics.data.ncon == 0
     env.physics.data.qvel[built.task.view.qvel_idx[1, 0]] = np.nan  # drone 1 blows up
-    r = sim.execute_from_current(built, seed=0)
+    r = sim.execute_from_current(built)
     assert r.status == "diverged"
     assert "drone(s) [1]" in r.message and "\n" not in r.message

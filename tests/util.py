@@ -1,15 +1,19 @@
-"""Small builders shared by the physics tests."""
+"""Small builders shared by the physics tests, from the package's own builder functions."""
 
 from __future__ import annotations
 
 import numpy as np
 from dm_control import composer
 
-from mjquad.physics import aero
+from mjquad import sim
+from mjquad.io import scenario
+from mjquad.parts import Episode, TeamParts
 from mjquad.physics.arena import TeamArena
 from mjquad.physics.rotations import quat_from_euler_zyx
-from mjquad.state import Reference, TeamState
+from mjquad.physics.wind import StillAir
+from mjquad.state import TeamState
 from mjquad.task import TeamTask
+from mjquad.team.reference import FixedReference
 
 
 def air_state(p_W, rpy=None, v_W=None, w_B=None) -> TeamState:
@@ -28,29 +32,34 @@ def make_env(state: TeamState, *, dt: float = 0.002, control_dt: float = 0.01,
              effects: tuple[str, ...] = (), linear: bool = True, controller=None,
              reference=None, wind=None, air_density: float = 1.293, duration: float = 100.0,
              rotor_rpm: float | str = 0.0, model_path=None):
-    """A composer Environment flying ``state`` with rotor-speed actions or a controller."""
+    """A composer Environment flying ``state`` with rotor-speed actions or a controller.
+
+    ``controller`` is None (rotor speed actions) or a function of the vehicle parameters
+    that returns one; ``effects`` names the aerodynamic components switched on.
+    """
     n = state.p_W.shape[0]
     arena = TeamArena(n_drones=n, physics_timestep_s=dt, linear_transmission=linear,
                       model_path=model_path)
-
-    def comps(params):
-        out = []
-        if "ground_effect" in effects:
-            out.append(aero.GroundEffect(params))
-        if "body_drag" in effects:
-            out.append(aero.BodyDrag(params, air_density_kgpm3=air_density))
-        if "rotor_inertia" in effects:
-            out.append(aero.RotorInertia(params))
-        return out
-
-    hold = reference or (lambda t, s: Reference.hold(state.p_W))
-    task = TeamTask(arena, control_timestep_s=control_dt, reference=hold,
-                    initial_state=state, controller=controller, aero=comps, wind=wind,
-                    initial_rotor_rpm=rotor_rpm)
+    params = sim.vehicle_params(sim.compile_arena(arena), arena)
+    ph = scenario.Physics(ground_effect="ground_effect" in effects,
+                          body_drag="body_drag" in effects,
+                          rotor_inertia="rotor_inertia" in effects,
+                          air_density_kgpm3=air_density)
+    parts = TeamParts(params=params, reference=reference or FixedReference.hold(state.p_W),
+                      controller=None if controller is None else controller(params),
+                      aero=sim.aero_parts(params, ph), wind=wind or StillAir())
+    task = TeamTask(arena, parts, Episode(state, initial_rotor_rpm=rotor_rpm),
+                    control_timestep_s=control_dt)
     env = composer.Environment(task, time_limit=duration, random_state=0,
                                raise_exception_on_physics_error=True)
     env.reset()
     return env, task
+
+
+def fly_with(env, task, controller) -> None:
+    """Switches the task to ``controller`` and starts a fresh episode from the same state."""
+    task.set_episode(controller=controller)
+    env.reset()
 
 
 def fast_rotor_model(tmp_path, tau_s: float = 1e-4):
@@ -65,13 +74,14 @@ def fast_rotor_model(tmp_path, tau_s: float = 1e-4):
     return path
 
 
-class AttitudeOnly:
+class AttitudeOnly(sim.Controller):
     """Wraps a controller: holds U1 = m g / (c phi c theta) and tracks fixed desired angles."""
 
     name = "attitude-only"
 
     def __init__(self, inner, rpy_d) -> None:
         self.inner = inner
+        self.params = inner.params
         self.rpy_d = np.atleast_2d(np.asarray(rpy_d, dtype=float))
 
     def reset(self, n: int) -> None:
@@ -82,8 +92,8 @@ class AttitudeOnly:
         c = np.cos(meas.rpy_rad[:, 0]) * np.cos(meas.rpy_rad[:, 1])
         u = np.empty((meas.p_W.shape[0], 4))
         u[:, 0] = p.mass_kg * p.gravity_mps2 / c
-        if hasattr(self.inner, "coupling"):
-            u[:, 1:] = self.inner.attitude(meas, self.rpy_d, dt_s)
-        else:
-            u[:, 1:] = self.inner.attitude(meas, self.rpy_d)
+        u[:, 1:] = self.inner.attitude(meas, self.rpy_d, dt_s)
         return u
+
+    def attitude(self, meas, rpy_d, dt_s):
+        return self.inner.attitude(meas, rpy_d, dt_s)

@@ -1,4 +1,4 @@
-"""`mjquad` command line: simulate, compare, fit-thrust, scenarios.
+"""`mjquad` command line: simulate, compare, tune, fit-thrust, scenarios.
 
 Exit codes: 0 the run completed; 2 bad input (one line on stderr naming file, key and value);
 3 the run ended early (collision, crash, divergence, blocked); its outputs are still written.
@@ -21,71 +21,68 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _parser() -> argparse.ArgumentParser:
+    from mjquad.control.registry import CONTROLLERS
+    from mjquad.tuning import BUDGETS, LOOP_TESTS
+
+    controllers = tuple(CONTROLLERS)
     p = _Parser(prog="mjquad", description="MuJoCo simulator for teams of OS4 quadrotors.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("simulate", help="run a scenario headless; write .rrd and metrics JSON")
     s.add_argument("--scenario", required=True, help="built-in name (see `mjquad scenarios`) "
                    "or path to a TOML file")
-    s.add_argument("--controller", choices=("pid", "backstepping"),
+    s.add_argument("--controller", choices=controllers,
                    help="override the scenario's [controller] type")
     s.add_argument("--gains", help="gain preset name or TOML file (overrides the scenario)")
     s.add_argument("--seed", type=int, help="override the scenario's seed")
     s.add_argument("--out", type=Path, help="rerun recording path (default runs/<name>.rrd)")
     s.add_argument("--metrics", type=Path, help="metrics JSON path (default runs/<name>.json)")
     s.add_argument("--no-record", action="store_true", help="skip the rerun recording")
+    s.set_defaults(func=_simulate)
     c = sub.add_parser("compare", help="run a scenario with several controllers; PNG + table")
     c.add_argument("--scenario", required=True, help="built-in name or TOML path")
-    c.add_argument("--controllers", nargs="+", default=["pid", "backstepping"],
-                   choices=("pid", "backstepping"))
+    c.add_argument("--controllers", nargs="+", default=list(controllers), choices=controllers)
     c.add_argument("--seed", type=int, help="override the scenario's seed")
     c.add_argument("--png", type=Path, help="figure path (default runs/compare_<name>.png)")
     c.add_argument("--metrics", type=Path, help="JSON with every run's metrics "
                    "(default runs/compare_<name>.json)")
+    c.set_defaults(func=_compare)
     t = sub.add_parser("tune", help="tune gains: Nelder-Mead, then evolution (seed Table 4)")
-    t.add_argument("--controller", choices=("pid", "backstepping"), required=True)
-    t.add_argument("--loop", choices=("altitude", "attitude", "position", "all"),
-                   default="all")
-    t.add_argument("--budget", choices=("paper", "quick"), default="quick",
+    t.add_argument("--controller", choices=controllers, required=True)
+    t.add_argument("--loop", choices=tuple(LOOP_TESTS), default="all")
+    t.add_argument("--budget", choices=tuple(BUDGETS), default="quick",
                    help="paper: 200 simplex evaluations, population 200, 800 generations")
     t.add_argument("--gains", default="default", help="preset or file to start from")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", type=Path, help="gain file to write "
                    "(default runs/<controller>_tuned_<loop>.toml)")
+    t.set_defaults(func=_tune)
     f = sub.add_parser("fit-thrust", help="fit the thrust-RPM polynomial to Table 2")
     f.add_argument("--table", type=Path, help="CSV with columns rpm,thrust_n "
                    "(default: the seed's Table 2)")
-    sub.add_parser("scenarios", help="list the built-in scenarios")
+    f.set_defaults(func=_fit_thrust)
+    sub.add_parser("scenarios", help="list the built-in scenarios").set_defaults(
+        func=_scenarios)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the `mjquad` console script."""
+    """Entry point of the `mjquad` console script (and of ``python -m mjquad``)."""
     import os
 
     # mjquad never renders; without this dm_control probes GLFW and warns on headless machines.
     os.environ.setdefault("MUJOCO_GL", "disable")
     args = _parser().parse_args(argv)
     try:
-        if args.command == "simulate":
-            return _simulate(args)
-        if args.command == "compare":
-            return _compare(args)
-        if args.command == "tune":
-            return _tune(args)
-        if args.command == "fit-thrust":
-            return _fit_thrust(args)
-        if args.command == "scenarios":
-            return _scenarios()
+        return args.func(args)
     except (ValueError, FileNotFoundError, MissingDependencyError) as e:
         # ScenarioError, GainsError and FormationError are ValueErrors.
         print(f"mjquad: error: {str(e).splitlines()[0]}", file=sys.stderr)
         return EXIT_USAGE
-    return EXIT_USAGE
 
 
 def _simulate(args: argparse.Namespace) -> int:
     from mjquad import sim
-    from mjquad.io import metrics, scenario
+    from mjquad.io import metrics, scenario, summary
 
     if args.seed is not None and args.seed < 0:
         raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
@@ -99,13 +96,13 @@ def _simulate(args: argparse.Namespace) -> int:
         if path.exists() and path.is_dir():
             raise ValueError(f"{flag} = {path}: is a directory, expected a file path")
     built = sim.build(sc, controller=args.controller, gains=args.gains, seed=seed)
-    result = sim.execute(built, seed=seed)
+    result = sim.execute(built)
     written = [_write(lambda: metrics.write_json(result.metrics, mjson), mjson)]
     if not args.no_record:
         from mjquad.io.recording import write_rrd
 
         written.append(_write(lambda: write_rrd(result, rrd), rrd))
-    print(_summary(result))
+    print(summary.run_summary(result))
     for path in written:
         print(f"wrote {path}")
     return EXIT_OK if result.status == "completed" else EXIT_RUN_FAILED
@@ -119,40 +116,9 @@ def _write(write, path: Path) -> Path:
         raise ValueError(f"cannot write {path}: {e.strerror or e}") from None
 
 
-def _summary(result) -> str:
-    m = result.metrics
-    team = m["team"]
-    lines = [
-        f"scenario {result.scenario}  controller {result.controller}  seed {result.seed}  "
-        f"drones {m['n_drones']}",
-        f"status   {result.status}" + (f" ({result.message})" if result.message else ""),
-        f"time     {m['sim_time_s']:.2f} s simulated in {m['wall_time_s']:.2f} s "
-        f"({m['real_time_factor']:.1f}x real time, {m['physics_steps']} physics steps)",
-    ]
-
-    def fmt(v, unit=""):
-        return "n/a" if v is None else f"{v:.3f}{unit}"
-
-    lines.append(f"team     min separation {fmt(team['min_separation_m'], ' m')}, "
-                 f"min obstacle clearance {fmt(team['min_obstacle_clearance_m'], ' m')}, "
-                 f"collisions {team['collisions']}, mission complete {team['mission_complete']}")
-    for d in m["drones"][:10]:
-        a = d["altitude"]
-        lines.append(
-            f"drone {d['id']:<3} {d['role']:<8} tracking RMS {fmt(d['tracking_error_rms_m'], ' m')}"
-            f"  altitude: rise {fmt(a['rise_time_s'], ' s')}, overshoot "
-            f"{fmt(a['overshoot_pct'], ' %')}, settling {fmt(a['settling_time_s'], ' s')}")
-    if len(m["drones"]) > 10:
-        lines.append(f"... and {len(m['drones']) - 10} more drones in the metrics JSON")
-    sat = m["counters"]
-    if any(sat.values()):
-        lines.append("saturation " + ", ".join(f"{k} {v}" for k, v in sat.items()))
-    return "\n".join(lines)
-
-
 def _compare(args: argparse.Namespace) -> int:
     from mjquad import sim
-    from mjquad.io import figures, metrics, scenario
+    from mjquad.io import figures, metrics, scenario, summary
 
     if args.seed is not None and args.seed < 0:
         raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
@@ -163,17 +129,8 @@ def _compare(args: argparse.Namespace) -> int:
     results = []
     for ctrl in args.controllers:
         built = sim.build(sc, controller=ctrl, seed=seed)
-        results.append(sim.execute(built, seed=seed))
-    print(f"{'controller':<14}{'status':<11}{'rise s':>8}{'overshoot %':>13}{'settling s':>12}"
-          f"{'tracking RMS m':>16}")
-    for r in results:
-        d = r.metrics["drones"][0]
-        a = d["altitude"]
-        cells = [a["rise_time_s"], a["overshoot_pct"], a["settling_time_s"],
-                 d["tracking_error_rms_m"]]
-        shown = ["n/a" if v is None else f"{v:.3f}" for v in cells]
-        print(f"{r.controller:<14}{r.status:<11}{shown[0]:>8}{shown[1]:>13}{shown[2]:>12}"
-              f"{shown[3]:>16}")
+        results.append(sim.execute(built))
+    print(summary.compare_table(results))
     metrics.write_json({r.controller: r.metrics for r in results}, mjson)
     figures.step_responses(results, png)
     print(f"wrote {mjson}")
@@ -186,6 +143,7 @@ def _tune(args: argparse.Namespace) -> int:
 
     from mjquad import tuning
     from mjquad.io import gains as gains_mod
+    from mjquad.io import summary
 
     if args.seed < 0:
         raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
@@ -212,18 +170,7 @@ def _tune(args: argparse.Namespace) -> int:
     if res.interrupted:
         print("\ninterrupted: keeping the best gains so far")
     after_metrics = ev.step_metrics(res.gains)
-    print(f"{'':<10}{'cost':>9}{'mse':>9}{'overshoot':>11}{'unstable':>10}")
-    for name, c, terms in (("before", res.before_cost, res.before_terms),
-                           ("after", res.after_cost, res.after_terms)):
-        print(f"{name:<10}{c:>9.4f}{terms['mse']:>9.4f}{terms['overshoot']:>11.4f}"
-              f"{terms['unstable']:>10.1f}")
-    for test in ev.tests:
-        for name, m in (("before", before_metrics[test]), ("after", after_metrics[test])):
-            def f(v):
-                return "n/a" if v is None else f"{v:.3f}"
-            print(f"{test:<9}{name:<7} rise {f(m['rise_time_s'])} s, overshoot "
-                  f"{f(m['overshoot_pct'])} %, settling {f(m['settling_time_s'])} s, "
-                  f"mse {f(m['mse'])}")
+    print(summary.tune_table(res, ev.tests, before_metrics, after_metrics))
     rate = res.evaluations / wall if wall > 0 else float("nan")
     header = (f"Tuned by `mjquad tune --controller {args.controller} --loop {args.loop} "
               f"--budget {args.budget} --seed {args.seed}` from '{args.gains}'.\n"
@@ -265,7 +212,7 @@ def _fit_thrust(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _scenarios() -> int:
+def _scenarios(args: argparse.Namespace) -> int:
     from mjquad.io import scenario
     from mjquad.resources import scenario_dir
 

@@ -1,29 +1,41 @@
-"""Builds a scenario's world, task and composer Environment, runs it, returns a Result."""
+"""Builds a scenario's world and every part in one place, runs it, returns a Result.
+
+:func:`build` derives the vehicle parameters from the compiled model, builds each part of a
+declared role (reference source, controller, aerodynamics, wind, sensors, obstacle sensor) and
+hands them to the :class:`~mjquad.task.TeamTask`, as dm_control's locomotion tasks receive a
+walker and an arena. :func:`execute` steps the composer Environment to the episode's end and
+returns a :class:`~mjquad.io.result.Result`, plain data that the metrics and the recorders
+consume.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
-from dm_control import composer
+from dm_control import composer, mjcf
 from dm_control.rl import control
 
-from mjquad.control.backstepping import BacksteppingController
+from mjquad.control import registry
 from mjquad.control.base import Controller
-from mjquad.control.pid import PIDController
 from mjquad.io import gains as gains_mod
 from mjquad.io import metrics as metrics_mod
-from mjquad.io.result import Result
+from mjquad.io import scenario as scenario_mod
+from mjquad.io.result import Result, Route
 from mjquad.io.scenario import Scenario, ScenarioError
+from mjquad.parts import Episode, TeamParts
 from mjquad.physics import aero
+from mjquad.physics.aero import AeroComponent
 from mjquad.physics.arena import TeamArena
 from mjquad.physics.rotations import quat_from_euler_zyx
-from mjquad.physics.sensors import SensorSuite
+from mjquad.physics.sensors import MeasurementSensor, PerfectSensors, SensorSuite
 from mjquad.physics.vehicle import VehicleParams
-from mjquad.physics.wind import ConstantWind, DrydenTurbulence, GustWind
+from mjquad.physics.wind import WIND_KINDS, WindField
 from mjquad.state import TeamState
 from mjquad.task import DivergenceError, TeamTask
 from mjquad.team import formation
@@ -31,26 +43,42 @@ from mjquad.team.avoidance import AvoidanceConfig
 from mjquad.team.comms import LinkConfig
 from mjquad.team.leader_follower import LeaderFollower
 from mjquad.team.mission import Mission
-from mjquad.team.sensing import RayFan
+from mjquad.team.sensing import NoObstacleSensor, ObstacleSensor, RayFan
 from mjquad.team.slots import Plan
 
-
-class UnsupportedError(ScenarioError):
-    """A scenario asks for a capability this version does not have (named in the message)."""
+#: Obstacle scans: 120 rays (3 deg) at 20 Hz, reaching 1.5 x past the safety zone.
+RAYS, SCAN_PERIOD_S, RAY_REACH = 120, 0.05, 1.5
 
 
 @dataclass
 class Built:
-    """A ready-to-run simulation."""
+    """A ready-to-run simulation.
+
+    Attributes:
+        scenario: The scenario it was built from.
+        controller_name: The controller flown.
+        env: The composer Environment (dm_env interface).
+        task: The task inside it.
+        arena: The world.
+        parts: The built parts the task composes.
+        episode: The episode's start (initial state, seed, failures).
+        route: The nominal mission path.
+        mission: The mission built from it (the leader's nominal reference).
+        offsets_W: Each drone's initial offset from the leader, world frame, (N, 3) m.
+        hull_radius_m: Horizontal radius of the collision hull, m.
+    """
 
     scenario: Scenario
     controller_name: str
     env: composer.Environment
     task: TeamTask
     arena: TeamArena
+    parts: TeamParts
+    episode: Episode
+    route: Route
     mission: Mission
     offsets_W: np.ndarray
-    hull_radius_m: float = 0.0
+    hull_radius_m: float
 
 
 def initial_slots_B(sc: Scenario) -> np.ndarray:
@@ -101,48 +129,81 @@ def hull_radius_m(model: mujoco.MjModel, body_id: int) -> float:
     return r
 
 
-def make_batched_controller(kind: str, rows: list, params: VehicleParams) -> Controller:
-    """A controller with one gain set per drone (rows), for batched tuning."""
-    if kind == "pid":
-        return PIDController(params, rows)
-    if kind == "backstepping":
-        return BacksteppingController(params, rows)
-    raise UnsupportedError(f"controller {kind!r} is not available in this version of mjquad")
+def compile_arena(arena: TeamArena) -> mjcf.Physics:
+    """Compiles the arena's MJCF into a Physics (what the builder reads parameters from)."""
+    return mjcf.Physics.from_mjcf_model(arena.mjcf_model)
 
 
-def make_controller(kind: str, gains_name: str, params: VehicleParams) -> Controller:
-    """The named controller with the named gains."""
-    if kind == "pid":
-        return PIDController(params, gains_mod.load("pid", gains_name))
-    if kind == "backstepping":
-        return BacksteppingController(params, gains_mod.load("backstepping", gains_name))
-    raise UnsupportedError(f"controller {kind!r} is not available in this version of mjquad")
-
-
-def build(sc: Scenario, *, controller: str | None = None, gains: str | None = None,
-          seed: int | None = None, linear_transmission: bool = True) -> Built:
-    """Builds the world, task and environment for a scenario.
-
-    Args:
-        sc: The scenario.
-        controller: Overrides ``[controller] type``.
-        gains: Overrides ``[controller] gains`` (preset name or TOML path).
-        seed: Overrides the scenario's seed.
-        linear_transmission: See :mod:`mjquad.physics.vehicle`.
+def vehicle_params(physics: mjcf.Physics, arena: TeamArena) -> VehicleParams:
+    """The team's vehicle parameters, read off the compiled model.
 
     Raises:
-        ScenarioError: for unsupported features; GainsError for a bad gain file.
+        ValueError: if the members are not the same vehicle.
     """
-    kind = controller or sc.controller.type
-    gains_name = gains or sc.controller.gains
-    gains_mod.load(kind, gains_name)  # validate before building anything
-    arena = TeamArena(n_drones=sc.team.size, physics_timestep_s=sc.physics.timestep_s,
-                      obstacles=sc.obstacles, integrator=sc.physics.integrator,
-                      linear_transmission=linear_transmission)
+    drones = arena.drones
+    params = VehicleParams.from_physics(physics, drones[0])
+    for d in drones[1:]:
+        if VehicleParams.from_physics(physics, d).mass_kg != params.mass_kg:
+            raise ValueError("all team members must be the same vehicle")
+    return params
+
+
+def make_controller(kind: str, gains: str | Any, params: VehicleParams) -> Controller:
+    """The named controller with a gain preset, a gain file, a gains object or one per drone."""
+    if isinstance(gains, str):
+        gains = gains_mod.load(kind, gains)
+    return registry.make(kind, params, gains)
+
+
+def aero_parts(params: VehicleParams, ph: scenario_mod.Physics) -> tuple[AeroComponent, ...]:
+    """The aerodynamic components a ``[physics]`` section switches on."""
+    comps: list[AeroComponent] = []
+    if ph.ground_effect:
+        comps.append(aero.GroundEffect(params))
+    if ph.body_drag:
+        comps.append(aero.BodyDrag(params, air_density_kgpm3=ph.air_density_kgpm3))
+    if ph.rotor_inertia:
+        comps.append(aero.RotorInertia(params))
+    return tuple(comps)
+
+
+def wind_part(sc: Scenario) -> WindField:
+    """The ``[wind]`` section's field."""
+    w = sc.wind
+    return WIND_KINDS[w.kind](speed_mps=w.speed_mps, direction=w.direction,
+                              period_s=w.period_s, duration_s=w.duration_s,
+                              altitude_m=sc.mission.altitude_m)
+
+
+def sensor_part(sc: Scenario) -> MeasurementSensor:
+    """The ``[sensors]`` section's measurement model (the truth when every noise is zero)."""
+    se = sc.sensors
+    if se.altitude_noise_std_m or se.gyro_noise_std_radps or any(se.gyro_bias_radps):
+        return SensorSuite(control_dt_s=sc.physics.control_timestep_s,
+                           altitude_noise_std_m=se.altitude_noise_std_m,
+                           gyro_noise_std_radps=se.gyro_noise_std_radps,
+                           gyro_bias_radps=se.gyro_bias_radps)
+    return PerfectSensors()
+
+
+def obstacle_sensor_part(sc: Scenario) -> ObstacleSensor:
+    """Ray fans when the scenario has obstacles, else none."""
+    if not sc.obstacles:
+        return NoObstacleSensor()
+    every = max(1, round(SCAN_PERIOD_S / sc.physics.control_timestep_s))
+    return RayFan(n_rays=RAYS, range_m=RAY_REACH * sc.safety.zone_radius_m, every=every)
+
+
+def route_of(sc: Scenario) -> Route:
+    """The scenario's nominal mission path."""
     m = sc.mission
-    mission = Mission(start_m=m.start_m, altitude_m=m.altitude_m, waypoints_m=m.waypoints_m,
-                      speed_mps=m.speed_mps, depart_s=m.depart_s,
-                      yaw_rad=float(np.radians(m.yaw_deg)))
+    return Route(start_m=m.start_m, altitude_m=m.altitude_m, waypoints_m=m.waypoints_m,
+                 speed_mps=m.speed_mps, depart_s=m.depart_s,
+                 yaw_rad=float(np.radians(m.yaw_deg)))
+
+
+def reference_part(sc: Scenario, mission: Mission, hull_radius: float) -> LeaderFollower:
+    """The team's leader-follower reference source (formation, radio, avoidance)."""
     n = sc.team.size
     plan = Plan(shape=sc.team.formation, spacing_m=sc.team.spacing_m,
                 custom_m=initial_slots_B(sc) if sc.team.formation == "custom" else None,
@@ -152,100 +213,97 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     if plan.custom_m is not None:  # slot order: the leader first, then the others by index
         order = [sc.team.leader] + [i for i in range(n) if i != sc.team.leader]
         plan = dataclasses.replace(plan, custom_m=plan.custom_m[order])
+    s, c = sc.safety, sc.comms
+    avoid = AvoidanceConfig(zone_radius_m=s.zone_radius_m, clearance_m=s.clearance_m,
+                            shield_m=s.shield_m, hull_radius_m=hull_radius,
+                            max_detour_m=s.max_detour_m)
+    return LeaderFollower(mission, plan, n, sc.team.leader,
+                          LinkConfig(c.latency_s, c.loss, c.timeout_s),
+                          sc.physics.control_timestep_s, avoidance=avoid)
+
+
+def build(sc: Scenario, *, controller: str | None = None, gains: str | None = None,
+          seed: int | None = None, linear_transmission: bool = True,
+          parts: Mapping[str, Any] | None = None) -> Built:
+    """Builds the world, every part, the task and the environment for a scenario.
+
+    Args:
+        sc: The scenario.
+        controller: Overrides ``[controller] type``.
+        gains: Overrides ``[controller] gains`` (preset name or TOML path).
+        seed: Overrides the scenario's seed.
+        linear_transmission: See :mod:`mjquad.physics.vehicle`.
+        parts: Replaces built parts by name (a field of :class:`~mjquad.parts.TeamParts`),
+            e.g. ``{"obstacle_sensor": NoObstacleSensor()}`` for a blind team.
+
+    Raises:
+        ScenarioError: for an obstacle covering a start; GainsError for a bad gain file.
+    """
+    kind = controller or sc.controller.type
+    gains_obj = gains_mod.load(kind, gains or sc.controller.gains)  # validate first
+    seed = sc.seed if seed is None else seed
+    arena = TeamArena(n_drones=sc.team.size, physics_timestep_s=sc.physics.timestep_s,
+                      obstacles=sc.obstacles, integrator=sc.physics.integrator,
+                      linear_transmission=linear_transmission)
+    route = route_of(sc)
+    mission = Mission(**dataclasses.asdict(route))
+    n = sc.team.size
     heading0 = (float(np.arctan2(mission.seg_dir[0][1], mission.seg_dir[0][0]))
-                if len(mission.seg_dir) else float(np.radians(m.yaw_deg)))
+                if len(mission.seg_dir) else route.yaw_rad)
     offsets = formation.rotate(initial_slots_B(sc), heading0)
+    physics = compile_arena(arena)
+    params = vehicle_params(physics, arena)
+    model = physics.model.ptr
+    base_id = model.body(arena.drones[0].mjcf_model.model + "/").id
     # Standing on the floor below the start of each slot, rotors at rest.
-    probe = mujoco.MjModel.from_xml_string(arena.mjcf_model.to_xml_string(),
-                                           arena.mjcf_model.get_assets())
-    base_id = probe.body(arena.drones[0].mjcf_model.model + "/").id
-    z0 = landed_height_m(probe, base_id) + 1e-4
-    start = np.column_stack([np.broadcast_to(m.start_m, (n, 2)) + offsets[:, :2],
+    z0 = landed_height_m(model, base_id) + 1e-4
+    start = np.column_stack([np.broadcast_to(sc.mission.start_m, (n, 2)) + offsets[:, :2],
                              np.full(n, z0)])
-    hull = hull_radius_m(probe, base_id)
+    hull = hull_radius_m(model, base_id)
     for k, ob in enumerate(sc.obstacles):
         inside = np.flatnonzero(metrics_mod.obstacle_distance(start, ob) <= hull)
         if inside.size:
             raise ScenarioError(f"{sc.source}: obstacles[{k}] = {ob.shape} at "
                                 f"{list(ob.center_m)}: covers the start of drone(s) "
                                 f"{inside.tolist()}")
-    yaw = np.full(n, np.radians(m.yaw_deg))
+    yaw = np.full(n, route.yaw_rad)
     initial = TeamState(p_W=start, q_WB=quat_from_euler_zyx(np.column_stack(
         [np.zeros(n), np.zeros(n), yaw])), v_W=np.zeros((n, 3)), w_B=np.zeros((n, 3)))
-
-    c = sc.comms
-    s = sc.safety
-    avoid = AvoidanceConfig(zone_radius_m=s.zone_radius_m, clearance_m=s.clearance_m,
-                            shield_m=s.shield_m, hull_radius_m=hull,
-                            max_detour_m=s.max_detour_m)
-    reference = LeaderFollower(mission, plan, n, sc.team.leader,
-                               LinkConfig(c.latency_s, c.loss, c.timeout_s),
-                               sc.physics.control_timestep_s, avoidance=avoid)
-    # Rays reach past the safety zone; 120 rays (3 deg) at 20 Hz.
-    steps_per_scan = max(1, round(0.05 / sc.physics.control_timestep_s))
-    sensor = (RayFan(n_rays=120, range_m=1.5 * s.zone_radius_m, every=steps_per_scan)
-              if sc.obstacles else None)
-
-    ph = sc.physics
-
-    def aero_factory(params: VehicleParams) -> list:
-        comps = []
-        if ph.ground_effect:
-            comps.append(aero.GroundEffect(params))
-        if ph.body_drag:
-            comps.append(aero.BodyDrag(params, air_density_kgpm3=ph.air_density_kgpm3))
-        if ph.rotor_inertia:
-            comps.append(aero.RotorInertia(params))
-        return comps
-
-    w = sc.wind
-    wind = None
-    if w.kind == "constant":
-        wind = ConstantWind(w.speed_mps, w.direction)
-    elif w.kind == "gusts":
-        wind = GustWind(w.speed_mps, w.direction, period_s=w.period_s, duration_s=w.duration_s)
-    elif w.kind == "turbulence":
-        wind = DrydenTurbulence(w.speed_mps, w.direction, altitude_m=m.altitude_m)
-    se = sc.sensors
-    sensors = None
-    if se.altitude_noise_std_m or se.gyro_noise_std_radps or any(se.gyro_bias_radps):
-        def sensors(n: int, rng: np.random.Generator) -> SensorSuite:
-            return SensorSuite(n, control_dt_s=ph.control_timestep_s,
-                               altitude_noise_std_m=se.altitude_noise_std_m,
-                               gyro_noise_std_radps=se.gyro_noise_std_radps,
-                               gyro_bias_radps=se.gyro_bias_radps, rng=rng)
-
-    task = TeamTask(
-        arena, control_timestep_s=ph.control_timestep_s, reference=reference,
-        initial_state=initial, controller=None,
-        controller_factory=lambda params: make_controller(kind, gains_name, params),
-        aero=aero_factory, wind=wind, failures=[(f.drone, f.at_s) for f in sc.failures],
-        seed=sc.seed if seed is None else seed, sensor=sensor, sensors=sensors,
-    )
+    built_parts = TeamParts(
+        params=params, reference=reference_part(sc, mission, hull),
+        controller=registry.make(kind, params, gains_obj),
+        aero=aero_parts(params, sc.physics), wind=wind_part(sc), sensors=sensor_part(sc),
+        obstacle_sensor=obstacle_sensor_part(sc))
+    if parts:
+        built_parts = dataclasses.replace(built_parts, **parts)
+    episode = Episode(initial_state=initial, seed=seed,
+                      failures=tuple((f.drone, f.at_s) for f in sc.failures))
+    task = TeamTask(arena, built_parts, episode,
+                    control_timestep_s=sc.physics.control_timestep_s)
     env = composer.Environment(
         # Half a control step below the duration, so float round-off cannot add a step.
-        task, time_limit=sc.duration_s - 0.5 * ph.control_timestep_s,
-        random_state=sc.seed if seed is None else seed,
-        raise_exception_on_physics_error=True, strip_singleton_obs_buffer_dim=True,
+        task, time_limit=sc.duration_s - 0.5 * sc.physics.control_timestep_s,
+        random_state=seed, raise_exception_on_physics_error=True,
+        strip_singleton_obs_buffer_dim=True,
     )
-    return Built(sc, kind, env, task, arena, mission, offsets, hull)
+    return Built(sc, kind, env, task, arena, built_parts, episode, route, mission, offsets,
+                 hull)
 
 
 def run(sc: Scenario, *, controller: str | None = None, gains: str | None = None,
         seed: int | None = None, linear_transmission: bool = True) -> Result:
     """Runs a scenario to its end (time limit or a terminal event) and returns the Result."""
-    b = build(sc, controller=controller, gains=gains, seed=seed,
-              linear_transmission=linear_transmission)
-    return execute(b, seed=sc.seed if seed is None else seed)
+    return execute(build(sc, controller=controller, gains=gains, seed=seed,
+                         linear_transmission=linear_transmission))
 
 
-def execute(b: Built, *, seed: int) -> Result:
+def execute(b: Built) -> Result:
     """Steps a built simulation from a fresh episode to the end."""
     b.env.reset()
-    return execute_from_current(b, seed=seed)
+    return execute_from_current(b)
 
 
-def execute_from_current(b: Built, *, seed: int) -> Result:
+def execute_from_current(b: Built) -> Result:
     """Steps a built simulation from where it is to the end of its episode."""
     env, task = b.env, b.task
     status, message = "completed", ""
@@ -259,26 +317,32 @@ def execute_from_current(b: Built, *, seed: int) -> Result:
     except (control.PhysicsError, DivergenceError) as e:
         status, message = "diverged", _divergence_message(env, task, e)
     wall = time.perf_counter() - wall0
-    physics = env.physics
-    steps = int(round(physics.data.time / physics.model.opt.timestep))
-    result = Result(
-        scenario=b.scenario.name, controller=b.controller_name, seed=seed, status=status,
-        message=message, trajectory=task.log.freeze(), events=tuple(task.all_events()),
-        obstacles=b.scenario.obstacles,
-        roles=tuple("leader" if i == b.scenario.team.leader else "follower"
-                    for i in range(b.scenario.team.size)),
-        physics_steps=steps, physics_timestep_s=float(physics.model.opt.timestep),
-        control_timestep_s=float(task.control_timestep), wall_time_s=wall,
-        annotations={"sensed": list(task.sensed),
-                     "detours": list(task._reference.mission.detours),
-                     "zone_radius_m": b.scenario.safety.zone_radius_m},
+    return metrics_mod.attach(result_of(b, status=status, message=message, wall_time_s=wall))
+
+
+def result_of(b: Built, *, status: str, message: str, wall_time_s: float) -> Result:
+    """The Result of the episode the task has flown so far (plain data, no live objects)."""
+    task, physics, sc = b.task, b.env.physics, b.scenario
+    trajectory = task.log.freeze()
+    t_last = float(trajectory.t_s[-1]) if len(trajectory.t_s) else 0.0
+    return Result(
+        scenario=sc.name, controller=b.controller_name, seed=b.episode.seed, status=status,
+        message=message, trajectory=trajectory, events=tuple(task.all_events()),
+        obstacles=sc.obstacles,
+        roles=tuple("leader" if i == sc.team.leader else "follower"
+                    for i in range(sc.team.size)),
+        physics_steps=int(round(physics.data.time / physics.model.opt.timestep)),
+        physics_timestep_s=float(physics.model.opt.timestep),
+        control_timestep_s=float(task.control_timestep), wall_time_s=wall_time_s,
+        route=b.route, initial_p_W=np.array(b.episode.initial_state.p_W, dtype=float),
+        hull_radius_m=b.hull_radius_m, zone_radius_m=sc.safety.zone_radius_m,
+        gust_windows=(tuple(tuple(map(float, w)) for w in b.parts.wind.gust_windows(t_last))
+                      if len(trajectory.t_s) else ()),
+        detours=tuple(b.parts.reference.detours), sensed=tuple(task.sensed),
         counters={"rotor_speed_saturations": task.rotors.speed_saturations,
                   "rotor_thrust_saturations": task.rotors.thrust_saturations,
                   "mixer_saturations": task.mixer.saturations},
     )
-    from mjquad.io import metrics
-
-    return metrics.attach(result, b)
 
 
 def _divergence_message(env, task: TeamTask, err: Exception) -> str:

@@ -25,13 +25,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from dm_control import mjcf
 
 from mjquad import sim
+from mjquad.control.base import Controller
+from mjquad.parts import Episode, TeamParts
 from mjquad.physics.arena import TeamArena
 from mjquad.physics.rotations import euler_zyx, quat_from_euler_zyx
-from mjquad.state import Reference, TeamState
+from mjquad.state import TeamState
 from mjquad.task import TeamTask
+from mjquad.team.reference import FixedReference
 
 OVERSHOOT_WEIGHT = 5.0
 UNSTABLE_PENALTY = 100.0
@@ -98,15 +100,16 @@ def decode(x: np.ndarray, base, genes: tuple[Gene, ...]):
     return dataclasses.replace(base, **changes)
 
 
-class _TestController:
+class _TestController(Controller):
     """Batched controller for the tests: rows in attitude tests track fixed desired angles with
     U1 = m g / (c phi c theta); rows that left their envelope get U = 0 (motors off)."""
 
     name = "tuning"
 
-    def __init__(self, inner, attitude_rows: np.ndarray, rpy_d: np.ndarray,
+    def __init__(self, inner: Controller, attitude_rows: np.ndarray, rpy_d: np.ndarray,
                  start: np.ndarray) -> None:
         self.inner = inner
+        self.params = inner.params
         self.att = attitude_rows
         self.rpy_d = rpy_d
         self.start = start
@@ -121,8 +124,7 @@ class _TestController:
         if self.att.any():
             p = self.inner.params
             c = np.cos(meas.rpy_rad[:, 0]) * np.cos(meas.rpy_rad[:, 1])
-            u_att = (self.inner.attitude(meas, self.rpy_d, dt_s)
-                     if hasattr(self.inner, "coupling") else self.inner.attitude(meas, self.rpy_d))
+            u_att = self.inner.attitude(meas, self.rpy_d, dt_s)
             u[self.att, 0] = p.mass_kg * p.gravity_mps2 / np.maximum(c[self.att], 0.2)
             u[self.att, 1:] = u_att[self.att]
         far = np.linalg.norm(meas.p_W - self.start, axis=1) > 15.0
@@ -130,6 +132,9 @@ class _TestController:
         self.failed |= far | tilted
         u[self.failed] = 0.0
         return u
+
+    def attitude(self, meas, rpy_d: np.ndarray, dt_s: float) -> np.ndarray:
+        return self.inner.attitude(meas, rpy_d, dt_s)
 
 
 class Evaluator:
@@ -200,20 +205,13 @@ class Evaluator:
         rpy_d[:, 0] = np.where(q == "roll", step, 0.0)
         rpy_d[:, 2] = np.where(q == "yaw", step, 0.0)
         rows = [gains[k // T] for k in range(n)]
-        ref = Reference.hold(target)
         state = TeamState(grid, quat_from_euler_zyx(np.zeros((n, 3))), np.zeros((n, 3)),
                           np.zeros((n, 3)))
         physics, task = self._world(n, state)
-        made: list[_TestController] = []
-
-        def factory(params):
-            inner = sim.make_batched_controller(self.controller, rows, params)
-            made.append(_TestController(inner, np.isin(q, ("roll", "yaw")), rpy_d, grid))
-            return made[-1]
-
-        task._reference = lambda t, s: ref
-        task._initial = state
-        task._controller, task._controller_factory = None, factory
+        made = _TestController(sim.make_controller(self.controller, rows, task.params),
+                               np.isin(q, ("roll", "yaw")), rpy_d, grid)
+        task.set_episode(reference=FixedReference.hold(target), controller=made,
+                         episode=Episode(state, initial_rotor_rpm="hover"))
         # composer's own loop (Environment.reset/step) minus observables and recompiling:
         # the same TeamTask hooks, in the same order, on a world compiled once per size.
         with physics.reset_context():
@@ -229,7 +227,7 @@ class Evaluator:
         tr = task.log.freeze()
         y = _quantity(tr, quantity)
         start = np.where(q == "z", grid[:, 2], np.where(q == "x", grid[:, 0], 0.0))
-        failed = made[-1].failed.copy()
+        failed = made.failed.copy()
         failed[list(task.crashed)] = True
         failed |= ~np.all(np.isfinite(y), axis=0)
         return {"t": tr.t_s, "y": y, "start": start, "step": step, "failed": failed}
@@ -239,10 +237,11 @@ class Evaluator:
         cache = self.__dict__.setdefault("_worlds", {})
         if n not in cache:
             arena = TeamArena(n_drones=n, physics_timestep_s=self.dt)
-            task = TeamTask(arena, control_timestep_s=self.cdt, reference=lambda t, s: None,
-                            initial_state=state, controller=None, initial_rotor_rpm="hover",
-                            end_on_crash=False)
-            physics = mjcf.Physics.from_mjcf_model(arena.mjcf_model)
+            physics = sim.compile_arena(arena)
+            parts = TeamParts(params=sim.vehicle_params(physics, arena),
+                              reference=FixedReference.hold(state.p_W))
+            task = TeamTask(arena, parts, Episode(state, initial_rotor_rpm="hover"),
+                            control_timestep_s=self.cdt, end_on_crash=False)
             cache[n] = (physics, task)
         return cache[n]
 

@@ -29,7 +29,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mjquad.control.base import collective_thrust, desired_attitude, gain_rows, wrap_angle
+from mjquad.control.base import (
+    Controller,
+    collective_thrust,
+    desired_attitude,
+    gain_rows,
+    wrap_angle,
+)
 from mjquad.physics.aero import RPM_TO_RADPS
 from mjquad.physics.vehicle import VehicleParams
 from mjquad.state import Measurement, Reference
@@ -82,7 +88,7 @@ class BacksteppingGains:
         return kp, ki, kd
 
 
-class BacksteppingController:
+class BacksteppingController(Controller):
     """Backstepping for the whole team; row i of the output depends on row i of the inputs."""
 
     name = "backstepping"

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Protocol
+import abc
 
 import numpy as np
 
@@ -10,16 +10,28 @@ from mjquad.physics.vehicle import VehicleParams
 from mjquad.state import Measurement, Reference
 
 
-class Controller(Protocol):
-    """A decentralised controller: row i of every output depends on row i of the inputs only."""
+class Controller(abc.ABC):
+    """Role: a decentralised controller; row i of every output depends on row i of the inputs.
+
+    Attributes:
+        name: Registry name (``"pid"``, ``"backstepping"``).
+        params: Vehicle parameters the law was built for.
+    """
 
     name: str
+    params: VehicleParams
 
+    @abc.abstractmethod
     def reset(self, n_drones: int) -> None:
         """Clears integrators and filters for a team of ``n_drones``."""
 
+    @abc.abstractmethod
     def compute(self, meas: Measurement, ref: Reference, dt_s: float) -> np.ndarray:
         """U1 [N], U2..U4 [N m] per drone, shape (N, 4)."""
+
+    @abc.abstractmethod
+    def attitude(self, meas: Measurement, rpy_d: np.ndarray, dt_s: float) -> np.ndarray:
+        """The attitude law alone: U2..U4 [N m] for desired angles ``rpy_d`` (N, 3) rad."""
 
 
 def desired_attitude(

@@ -23,7 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mjquad.control.base import collective_thrust, desired_attitude, gain_rows, wrap_angle
+from mjquad.control.base import (
+    Controller,
+    collective_thrust,
+    desired_attitude,
+    gain_rows,
+    wrap_angle,
+)
 from mjquad.physics.vehicle import VehicleParams
 from mjquad.state import Measurement, Reference
 
@@ -82,7 +88,7 @@ class PIDGains:
             raise ValueError(f"pid max_tilt_rad must be in (0, pi/2), got {self.max_tilt_rad!r}")
 
 
-class PIDController:
+class PIDController(Controller):
     """The seed's PID, vectorised: row i of the output depends on row i of the inputs only."""
 
     name = "pid"
@@ -136,8 +142,11 @@ class PIDController:
         u[:, 1:] = self.attitude(meas, np.stack([phi_d, theta_d, ref.yaw_rad], axis=1))
         return u
 
-    def attitude(self, meas: Measurement, rpy_d: np.ndarray) -> np.ndarray:
-        """FL-PD attitude law, (N, 3) desired angles -> (N, 3) moments U2..U4 [N m]."""
+    def attitude(self, meas: Measurement, rpy_d: np.ndarray, dt_s: float = 0.0) -> np.ndarray:
+        """FL-PD attitude law, (N, 3) desired angles -> (N, 3) moments U2..U4 [N m].
+
+        ``dt_s`` is unused: the FL-PD attitude law has no integral state.
+        """
         x_dot = meas.rpy_rate_radps
         # Coupling products x4 x6, x2 x6, x2 x4 (pitch*yaw, roll*yaw, roll*pitch rates).
         coupling = x_dot[:, _FIRST] * x_dot[:, _SECOND]

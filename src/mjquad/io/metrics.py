@@ -12,6 +12,7 @@ import numpy as np
 from mjquad.io.result import Result
 from mjquad.io.stepresponse import step_metrics
 from mjquad.state import Obstacle
+from mjquad.team.mission import Mission
 
 
 def obstacle_distance(p_W: np.ndarray, ob: Obstacle) -> np.ndarray:
@@ -43,25 +44,21 @@ def min_pairwise_separation(p_W: np.ndarray, active: np.ndarray) -> float | None
     return None if not np.isfinite(best) else best
 
 
-def attach(result: Result, built: Any) -> Result:
+def attach(result: Result) -> Result:
     """Returns ``result`` with its ``metrics`` filled in."""
-    return dataclasses.replace(result, metrics=compute(result, built))
+    return dataclasses.replace(result, metrics=compute(result))
 
 
-def compute(result: Result, built: Any) -> dict[str, Any]:
-    """The metrics JSON document of a run."""
+def compute(result: Result) -> dict[str, Any]:
+    """The metrics JSON document of a run, from the Result alone."""
     tr = result.trajectory
-    sc = built.scenario
-    mission = built.mission
+    mission = Mission(**dataclasses.asdict(result.route))
     n = tr.n_drones
     t = tr.t_s
     # Altitude step: from the start to the mission altitude; window ends when the mission departs.
     t_end_step = mission.depart_s if mission.length_m > 0 else np.inf
-    wind = getattr(built.task, "_wind", None)
-    if wind is not None and hasattr(wind, "gust_windows") and len(t):
-        first = wind.gust_windows(float(t[-1]))
-        if first:  # the step response is measured before the first gust
-            t_end_step = min(t_end_step, first[0][0])
+    if result.gust_windows and len(t):  # the step response is measured before the first gust
+        t_end_step = min(t_end_step, result.gust_windows[0][0])
     win = t < t_end_step
     track = t >= (mission.depart_s if mission.length_m > 0 else 0.0)
     leader_at = tr.leader if len(t) else np.zeros(0, int)
@@ -74,7 +71,7 @@ def compute(result: Result, built: Any) -> dict[str, Any]:
                    steady_state_error_m=None, noise_std_m=None)
         if win.sum() > 2:
             sm = step_metrics(np.concatenate([[0.0], t[win]]),
-                              np.concatenate([[_z0(built, i)], z[win]]),
+                              np.concatenate([[float(result.initial_p_W[i, 2])], z[win]]),
                               float(tr.p_ref_W[0, i, 2]))
             alt.update(rise_time_s=sm.rise_time_s, overshoot_pct=sm.overshoot_pct,
                        settling_time_s=sm.settling_time_s,
@@ -97,16 +94,16 @@ def compute(result: Result, built: Any) -> dict[str, Any]:
             "formation_error_max_m": (float(form[follower[:, i], i].max())
                                       if follower[:, i].any() else None),
             "altitude": alt,
-            "gusts": _gust_metrics(built, t, err, tr.active[:, i]),
+            "gusts": _gust_metrics(result.gust_windows, t, err, tr.active[:, i]),
         })
     clearance = None
     running = tr.active
     if result.obstacles and len(t) and running.any():
         # Hull surface to obstacle surface, over running drones.
         clearance = float(min(obstacle_distance(tr.p_W[running], ob).min()
-                              for ob in result.obstacles)) - built.hull_radius_m
+                              for ob in result.obstacles)) - result.hull_radius_m
     form_err = form[follower] if follower.any() else None
-    leader = int(leader_at[-1]) if len(t) else sc.team.leader
+    leader = int(leader_at[-1]) if len(t) else result.roles.index("leader")
     complete = result.status == "completed" and len(t) > 0 and bool(
         np.linalg.norm(tr.p_W[-1, leader] - mission.points[-1]) < 2.0)
     return {
@@ -130,7 +127,7 @@ def compute(result: Result, built: Any) -> dict[str, Any]:
             "mission_complete": complete,
             **_route_metrics(tr, mission, leader_at, t),
         },
-        "detours": list(getattr(built.task._reference.mission, "detours", [])),
+        "detours": [dict(d) for d in result.detours],
         "drones": drones,
         "events": [dataclasses.asdict(e) for e in result.events],
     }
@@ -170,11 +167,10 @@ def gust_response(t: np.ndarray, err: np.ndarray, windows, *, band_m: float = 0.
     return out
 
 
-def _gust_metrics(built: Any, t: np.ndarray, err: np.ndarray, active: np.ndarray):
-    wind = getattr(built.task, "_wind", None)
-    if wind is None or not hasattr(wind, "gust_windows") or len(t) == 0:
+def _gust_metrics(windows, t: np.ndarray, err: np.ndarray, active: np.ndarray):
+    if not windows or len(t) == 0:
         return None
-    complete = [w for w in wind.gust_windows(float(t[-1])) if w[1] <= t[-1] + 1e-9]
+    complete = [w for w in windows if w[1] <= t[-1] + 1e-9]
     gusts = gust_response(t, np.where(active, err, np.nan), complete)
     if not gusts:
         return None
@@ -199,10 +195,6 @@ def _route_metrics(tr, mission, leader_at: np.ndarray, t: np.ndarray) -> dict[st
             "time_off_path_s": float(np.count_nonzero(off > 1.0) * dt)}
 
 
-def _z0(built: Any, i: int) -> float:
-    return float(built.task._initial.p_W[i, 2])
-
-
 def _rms(x: np.ndarray | None) -> float | None:
     if x is None or x.size == 0:
         return None
@@ -213,15 +205,16 @@ def write_json(metrics: dict[str, Any], path: str | Path) -> Path:
     """Writes the metrics document (non-finite numbers become null)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_clean(metrics), indent=2) + "\n")
+    path.write_text(json.dumps(clean(metrics), indent=2) + "\n")
     return path
 
 
-def _clean(x: Any) -> Any:
+def clean(x: Any) -> Any:
+    """``x`` with numpy scalars as Python numbers and non-finite floats as None (JSON-ready)."""
     if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
+        return {k: clean(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
+        return [clean(v) for v in x]
     if isinstance(x, float | np.floating):
         return float(x) if np.isfinite(x) else None
     if isinstance(x, np.integer):

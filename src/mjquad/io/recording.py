@@ -336,9 +336,8 @@ def _log_formation(rec: rr.RecordingStream, result: Result) -> None:
 
 def _log_avoidance(rec: rr.RecordingStream, result: Result) -> None:
     """Sensed ray hits, the leader's safety zone and each planned half circle."""
-    ann = result.annotations
     tr = result.trajectory
-    sensed = ann.get("sensed", [])
+    sensed = result.sensed
     if sensed:
         times = np.array([s[0] for s in sensed])
         pts = [np.asarray(s[1], dtype=float) for s in sensed]
@@ -347,7 +346,7 @@ def _log_avoidance(rec: rr.RecordingStream, result: Result) -> None:
         rec.send_columns("world/sensed", indexes=[_time(times)],
                          columns=rr.Points3D.columns(positions=np.concatenate(pts)).partition(
                              [len(p) for p in pts]))
-    zone = ann.get("zone_radius_m")
+    zone = result.zone_radius_m
     if zone and len(tr.t_s) and result.obstacles:
         rows = np.arange(0, len(tr.t_s), max(1, len(tr.t_s) // MAX_LINK_ROWS))
         ang = np.linspace(0.0, 2.0 * np.pi, 49)
@@ -358,7 +357,7 @@ def _log_avoidance(rec: rr.RecordingStream, result: Result) -> None:
                 static=True)
         rec.send_columns("world/safety_zone", indexes=[_time(tr.t_s[rows])],
                          columns=rr.LineStrips3D.columns(strips=[ring + p for p in lead_p]))
-    for k, det in enumerate(ann.get("detours", [])):
+    for k, det in enumerate(result.detours):
         c, r, side = np.asarray(det["center_m"]), det["radius_m"], det["side"]
         d = np.asarray(det.get("direction", [1.0, 0.0]))
         n = np.array([-d[1], d[0]])

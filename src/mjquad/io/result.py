@@ -1,12 +1,17 @@
 """What a simulation returns: arrays sampled at the control rate, events and metrics.
 
-Recorders (rerun, metrics JSON, figures) consume these objects; nothing in the simulation loop
-writes files or prints.
+A :class:`Result` is plain data: the metrics, the recording and the figures are functions of it
+alone, it pickles (a worker process can return it), and :func:`save` / :func:`load` write it to
+one ``.npz`` file (numpy arrays plus a JSON document) and read it back, so a saved run can be
+measured and recorded again later. Nothing in the simulation loop writes files or prints.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -67,8 +72,29 @@ class Trajectory:
 
 
 @dataclass(frozen=True)
+class Route:
+    """The nominal mission path (what :class:`mjquad.team.mission.Mission` is built from).
+
+    Attributes:
+        start_m: Start of the path (x, y), m.
+        altitude_m: Mission altitude, m.
+        waypoints_m: Waypoints (x, y) after the start, m.
+        speed_mps: Speed along the path, m/s.
+        depart_s: Time the team leaves the start, s.
+        yaw_rad: Heading reference, rad.
+    """
+
+    start_m: tuple[float, float]
+    altitude_m: float
+    waypoints_m: tuple[tuple[float, float], ...] = ()
+    speed_mps: float = 1.0
+    depart_s: float = 0.0
+    yaw_rad: float = 0.0
+
+
+@dataclass(frozen=True)
 class Result:
-    """Everything one run produced.
+    """Everything one run produced, and everything its metrics and recording need.
 
     Attributes:
         scenario: Scenario name.
@@ -84,10 +110,16 @@ class Result:
         physics_timestep_s: MuJoCo timestep, s.
         control_timestep_s: Controller period, s.
         wall_time_s: Wall-clock time of the stepping loop, s.
+        route: The nominal mission path.
+        initial_p_W: Positions at the start of the run, (N, 3) m.
+        hull_radius_m: Horizontal radius of a drone's collision hull about its CoM, m.
+        zone_radius_m: Radius of the avoidance safety zone, m.
+        gust_windows: (start_s, end_s, sign) of each discrete gust that started before the
+            last sample (empty without gusts).
+        detours: Planned half-circle rescue manoeuvres (final plans), JSON-like dicts.
+        sensed: Obstacle-sensor hits: (t_s, (k, 3) points in m) per scan that hit something.
         counters: Named counts, e.g. rotor command saturations.
-        metrics: Filled by :func:`mjquad.io.metrics.compute`.
-        annotations: What recorders may draw beyond the trajectory: ``sensed`` (list of
-            (t_s, (k, 3) hit points)), ``detours`` (planned half circles), ``zone_radius_m``.
+        metrics: Filled by :func:`mjquad.io.metrics.attach`.
     """
 
     scenario: str
@@ -103,11 +135,97 @@ class Result:
     physics_timestep_s: float
     control_timestep_s: float
     wall_time_s: float
+    route: Route
+    initial_p_W: np.ndarray
+    hull_radius_m: float = 0.0
+    zone_radius_m: float = 0.0
+    gust_windows: tuple[tuple[float, float, float], ...] = ()
+    detours: tuple[dict, ...] = ()
+    sensed: tuple[tuple[float, np.ndarray], ...] = ()
     counters: dict[str, int] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
-    annotations: dict[str, Any] = field(default_factory=dict)
 
     @property
     def sim_time_s(self) -> float:
         """Simulated time covered, s."""
         return float(self.physics_steps * self.physics_timestep_s)
+
+
+#: Format tag of the saved file (bumped when the layout changes).
+FORMAT = "mjquad-result/1"
+
+
+def save(result: Result, path: str | Path) -> Path:
+    """Writes ``result`` to one ``.npz`` file (arrays + a JSON document); returns the path.
+
+    Args:
+        result: The run.
+        path: Output file; ``.npz`` is appended by numpy when missing.
+    """
+    path = Path(path)
+    if path.suffix != ".npz":
+        path = path.with_name(path.name + ".npz")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {f"trajectory.{f.name}": getattr(result.trajectory, f.name)
+              for f in dataclasses.fields(Trajectory)}
+    arrays["initial_p_W"] = np.asarray(result.initial_p_W, dtype=float)
+    pts = [np.asarray(p, dtype=float).reshape(-1, 3) for _, p in result.sensed]
+    arrays["sensed.t_s"] = np.array([t for t, _ in result.sensed], dtype=float)
+    arrays["sensed.counts"] = np.array([len(p) for p in pts], dtype=np.int64)
+    arrays["sensed.points"] = np.concatenate(pts) if pts else np.zeros((0, 3))
+    doc = {
+        "format": FORMAT,
+        **{f.name: getattr(result, f.name) for f in dataclasses.fields(Result)
+           if f.name not in ("trajectory", "initial_p_W", "sensed")},
+    }
+    doc["events"] = [dataclasses.asdict(e) for e in result.events]
+    doc["obstacles"] = [dataclasses.asdict(o) for o in result.obstacles]
+    doc["route"] = dataclasses.asdict(result.route)
+    arrays["document"] = np.array(json.dumps(doc, default=_json_default))
+    with path.open("wb") as fh:
+        np.savez_compressed(fh, **arrays)
+    return path
+
+
+def load(path: str | Path) -> Result:
+    """Reads a file written by :func:`save`.
+
+    Raises:
+        ValueError: if the file is not a saved mjquad result (the message names it).
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: not a saved mjquad result ({e})") from None
+    if "document" not in arrays:
+        raise ValueError(f"{path}: not a saved mjquad result (no document)")
+    doc = json.loads(str(arrays["document"]))
+    if doc.get("format") != FORMAT:
+        raise ValueError(f"{path}: format {doc.get('format')!r}, expected {FORMAT!r}")
+    del doc["format"]
+    traj = Trajectory(**{f.name: arrays[f"trajectory.{f.name}"]
+                         for f in dataclasses.fields(Trajectory)})
+    counts = arrays["sensed.counts"]
+    chunks = np.split(arrays["sensed.points"], np.cumsum(counts)[:-1]) if len(counts) else []
+    sensed = tuple((float(t), p) for t, p in zip(arrays["sensed.t_s"], chunks, strict=True))
+    doc["events"] = tuple(Event(**e) for e in doc["events"])
+    doc["obstacles"] = tuple(Obstacle(o["shape"], tuple(o["center_m"]), tuple(o["size_m"]))
+                             for o in doc["obstacles"])
+    r = doc["route"]
+    doc["route"] = Route(tuple(r["start_m"]), r["altitude_m"],
+                         tuple(tuple(w) for w in r["waypoints_m"]), r["speed_mps"],
+                         r["depart_s"], r["yaw_rad"])
+    doc["roles"] = tuple(doc["roles"])
+    doc["gust_windows"] = tuple(tuple(w) for w in doc["gust_windows"])
+    doc["detours"] = tuple(doc["detours"])
+    return Result(trajectory=traj, initial_p_W=arrays["initial_p_W"], sensed=sensed, **doc)
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"cannot save {type(x).__name__} in a result document")

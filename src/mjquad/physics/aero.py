@@ -8,7 +8,6 @@ the summed wrench through ``xfrc_applied``. Equations follow ``shared/docs/model
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
@@ -44,21 +43,32 @@ class AeroInput:
     wind_W: np.ndarray | None
 
 
-class AeroComponent(Protocol):
-    """One effect; the flags say which of the two methods does anything."""
+class AeroComponent:
+    """Role: one aerodynamic or rotor effect. The defaults do nothing; the flags say which of
+    the two methods a component overrides, so the task calls only those.
 
-    name: str
-    scales_thrust: bool
-    adds_wrench: bool
+    Attributes:
+        name: Short name, e.g. ``"body_drag"``.
+        scales_thrust: :meth:`thrust_scale` returns a factor.
+        adds_wrench: :meth:`add_wrench_B` adds a force or torque.
+        last_force_B: The force it added at the last physics step, body frame, (N, 3) N, or
+            None (only the body drag reports one; the recording shows it).
+    """
+
+    name: str = "aero"
+    scales_thrust: bool = False
+    adds_wrench: bool = False
+    last_force_B: np.ndarray | None = None
 
     def thrust_scale(self, inp: AeroInput) -> np.ndarray | None:
         """Multiplicative thrust factor per rotor, (N, 4), or None."""
+        return None
 
     def add_wrench_B(self, inp: AeroInput, F_B: np.ndarray, tau_B: np.ndarray) -> None:
         """Adds this effect's force [N] and torque [N m] (body frame, at the CoM) in place."""
 
 
-class GroundEffect:
+class GroundEffect(AeroComponent):
     """Cheeseman–Bennett ground effect (THESIS eq 2.19): T_IGE / T_OGE = 1 / (1 - (R / 4z)^2).
 
     The formula is singular at z = R/4; the rotor height is clamped to ``z >= clamp * R``
@@ -84,11 +94,8 @@ class GroundEffect:
     def thrust_scale(self, inp: AeroInput) -> np.ndarray:
         return self.ratio(inp.rotor_height_m)
 
-    def add_wrench_B(self, inp: AeroInput, F_B: np.ndarray, tau_B: np.ndarray) -> None:
-        return None
 
-
-class BodyDrag:
+class BodyDrag(AeroComponent):
     """Quadratic body drag on the air-relative velocity: F = -1/2 rho (C A) v |v| per body axis."""
 
     name = "body_drag"
@@ -106,16 +113,13 @@ class BodyDrag:
         v_B = np.matmul(v_rel_W[:, None, :], R_WB)[:, 0]  # R^T v
         return -self.coef * v_B * np.abs(v_B)
 
-    def thrust_scale(self, inp: AeroInput) -> None:
-        return None
-
     def add_wrench_B(self, inp: AeroInput, F_B: np.ndarray, tau_B: np.ndarray) -> None:
         v_rel = inp.v_W if inp.wind_W is None else inp.v_W - inp.wind_W
         self.last_force_B = self.force_B(inp.R_WB, v_rel)
         F_B += self.last_force_B
 
 
-class RotorInertia:
+class RotorInertia(AeroComponent):
     """Gyroscopic torque of the spinning rotors and the reaction to their acceleration.
 
     Rotor angular momentum in the body frame: h = Jr * sum_i s_i Omega_i a_i (s_i the spin,
@@ -132,9 +136,6 @@ class RotorInertia:
             params.spin[:, None] * params.rotor_axis_B
         )  # (4, 3): Jr s_i a_i per RPM
 
-    def thrust_scale(self, inp: AeroInput) -> None:
-        return None
-
     def add_wrench_B(self, inp: AeroInput, F_B: np.ndarray, tau_B: np.ndarray) -> None:
         h = inp.speed_rpm @ self.axis_spin  # (N, 3) angular momentum, N m s
         # tau -= w x h (einsum with the Levi-Civita tensor: one call, np.cross costs ~15 us).
@@ -142,7 +143,8 @@ class RotorInertia:
         tau_B -= inp.speed_rate_rpmps @ self.axis_spin
 
 
-def default_components(params: VehicleParams, *, air_density_kgpm3: float) -> list:
+def default_components(params: VehicleParams, *,
+                       air_density_kgpm3: float) -> list[AeroComponent]:
     """Ground effect, body drag and rotor inertia: the full model of model.md."""
     return [
         GroundEffect(params),

@@ -37,41 +37,61 @@ def rotation_quat(w_B: np.ndarray, dt: float) -> np.ndarray:
     return np.column_stack([np.cos(half), axis * np.sin(half)[:, None]])
 
 
-class SensorSuite:
+class MeasurementSensor:
+    """Role: what the controllers see of the team. The default is the truth (perfect sensors).
+
+    A sensor with noise draws from the generator given at :meth:`reset`.
+    """
+
+    def reset(self, rng: np.random.Generator, state: TeamState) -> None:
+        """Starts an episode from the (known) initial state."""
+
+    def measure(self, state: TeamState, rotor_speed_rpm: np.ndarray) -> Measurement:
+        """The controllers' view of the team now."""
+        rpy = euler_zyx(state.q_WB)
+        return Measurement(state.p_W, state.v_W, rpy, euler_rates(rpy, state.w_B), state.w_B,
+                           rotor_speed_rpm.copy())
+
+
+class PerfectSensors(MeasurementSensor):
+    """The true state, exactly."""
+
+
+class SensorSuite(MeasurementSensor):
     """Altitude sensor and gyro of N drones.
 
     Args:
-        n: Team size.
         control_dt_s: Sampling period (the controller's), s.
         altitude_noise_std_m: White Gaussian noise on the altitude, m.
         gyro_noise_std_radps: White Gaussian noise on each gyro axis, rad/s.
         gyro_bias_radps: Constant gyro bias (x, y, z), rad/s.
-        rng: The run's generator.
+    The team size and the generator come with :meth:`reset`.
     """
 
-    def __init__(self, n: int, *, control_dt_s: float, altitude_noise_std_m: float = 0.0,
+    def __init__(self, *, control_dt_s: float, altitude_noise_std_m: float = 0.0,
                  gyro_noise_std_radps: float = 0.0,
-                 gyro_bias_radps: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                 rng: np.random.Generator) -> None:
+                 gyro_bias_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
         for name, v in (("altitude_noise_std_m", altitude_noise_std_m),
                         ("gyro_noise_std_radps", gyro_noise_std_radps)):
             if not v >= 0:
                 raise ValueError(f"sensor {name} must be >= 0, got {v!r}")
-        self.n = n
+        self.n = 0
         self.dt = control_dt_s
         self.sigma_z = float(altitude_noise_std_m)
         self.sigma_g = float(gyro_noise_std_radps)
         self.bias = np.asarray(gyro_bias_radps, dtype=float)
-        self.rng = rng
+        self.rng: np.random.Generator | None = None
         self.integrate = self.sigma_g > 0 or bool(np.any(self.bias != 0))
         self.q_est: np.ndarray | None = None
 
-    def reset(self, state: TeamState) -> None:
+    def reset(self, rng: np.random.Generator, state: TeamState) -> None:
         """Starts the attitude estimate at the (known) initial attitude."""
+        self.rng = rng
+        self.n = state.p_W.shape[0]
         self.q_est = state.q_WB.copy()
 
     def measure(self, state: TeamState, rotor_speed_rpm: np.ndarray) -> Measurement:
-        """The controllers' view of the team now."""
+        """The controllers' view of the team now (noisy altitude, integrated gyro)."""
         p = state.p_W.copy()
         if self.sigma_z > 0:
             p[:, 2] += self.sigma_z * self.rng.standard_normal(self.n)

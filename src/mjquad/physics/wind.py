@@ -2,10 +2,38 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 
-class ConstantWind:
+class WindField:
+    """Role: the air velocity at each drone, world frame. The defaults are still air.
+
+    A field with state (turbulence) draws from the generator given at :meth:`reset` and
+    advances once per control step in :meth:`step`.
+    """
+
+    def reset(self, rng: np.random.Generator, n: int) -> None:
+        """Starts an episode for ``n`` drones."""
+
+    def step(self, dt_s: float, v_W: np.ndarray) -> None:
+        """Advances the field by ``dt_s`` given the drones' velocities (N, 3) m/s."""
+
+    def __call__(self, t_s: float, p_W: np.ndarray) -> np.ndarray:
+        """Wind velocity at positions ``p_W`` (N, 3) m, (N, 3) m/s."""
+        return np.zeros(np.shape(p_W))
+
+    def gust_windows(self, t_end_s: float) -> list[tuple[float, float, float]]:
+        """(start_s, end_s, sign) of each discrete gust starting before ``t_end_s``."""
+        return []
+
+
+class StillAir(WindField):
+    """No wind."""
+
+
+class ConstantWind(WindField):
     """Steady wind ``speed_mps`` along ``direction`` (world frame)."""
 
     def __init__(self, speed_mps: float, direction: tuple[float, float, float]) -> None:
@@ -16,7 +44,7 @@ class ConstantWind:
         return np.broadcast_to(self.v_W, p_W.shape)
 
 
-class GustWind:
+class GustWind(WindField):
     """The seed's disturbance: gusts in two opposite directions, one every ``period_s``.
 
     Gust k (k = 0, 1, ...) starts at ``(k + 1) * period_s`` and lasts ``duration_s``; even gusts
@@ -53,7 +81,7 @@ class GustWind:
         return np.broadcast_to(self.sign(t_s) * self.v_W, p_W.shape)
 
 
-class DrydenTurbulence:
+class DrydenTurbulence(WindField):
     """Mean wind plus Dryden turbulence (MIL-F-8785C low-altitude model), per drone.
 
     Intensities and scale lengths at height h (ft inside the standard's formulas, converted):
@@ -85,11 +113,13 @@ class DrydenTurbulence:
         self.rng: np.random.Generator | None = None
 
     def reset(self, rng: np.random.Generator, n: int) -> None:
+        """Draws each drone's initial gust from the stationary distribution."""
         self.rng = rng
         self.gust = self.sigma * rng.standard_normal((n, 3))  # stationary start
 
-    def step(self, dt: float, v_W: np.ndarray) -> None:
-        """Advances each drone's gust state by ``dt`` at its airspeed."""
+    def step(self, dt_s: float, v_W: np.ndarray) -> None:
+        """Advances each drone's gust state by ``dt_s`` at its airspeed."""
+        dt = dt_s
         airspeed = np.maximum(np.linalg.norm(v_W - self.mean_W, axis=1), 1.0)[:, None]
         a = np.clip(airspeed * dt / self.L_m, 0.0, 1.0)
         eta = self.rng.standard_normal(self.gust.shape)
@@ -97,3 +127,15 @@ class DrydenTurbulence:
 
     def __call__(self, t_s: float, p_W: np.ndarray) -> np.ndarray:
         return self.mean_W + self.gust @ self.axes
+
+
+#: Wind kinds by name: (speed_mps, direction, period_s, duration_s, altitude_m) -> field.
+WIND_KINDS: dict[str, Callable[..., WindField]] = {
+    "none": lambda *, speed_mps, direction, period_s, duration_s, altitude_m: StillAir(),
+    "constant": lambda *, speed_mps, direction, period_s, duration_s, altitude_m: ConstantWind(
+        speed_mps, direction),
+    "gusts": lambda *, speed_mps, direction, period_s, duration_s, altitude_m: GustWind(
+        speed_mps, direction, period_s=period_s, duration_s=duration_s),
+    "turbulence": lambda *, speed_mps, direction, period_s, duration_s, altitude_m:
+        DrydenTurbulence(speed_mps, direction, altitude_m=altitude_m),
+}

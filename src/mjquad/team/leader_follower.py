@@ -24,12 +24,13 @@ from mjquad.team import formation as fm
 from mjquad.team.avoidance import AvoidanceConfig, Guide
 from mjquad.team.comms import Link, LinkConfig
 from mjquad.team.mission import Mission
+from mjquad.team.reference import ReferenceSource
 from mjquad.team.slots import Broadcast, LeaderMsg, Plan, SlotTable
 
 FALLBACK_SHAPE = "wedge"
 
 
-class LeaderFollower:
+class LeaderFollower(ReferenceSource):
     """Reference source for a team flying ``mission`` in formation.
 
     The mission's progress (and its obstacle rescue manoeuvres) is the :class:`Guide` that
@@ -175,7 +176,13 @@ class LeaderFollower:
 
     @property
     def message(self) -> str:
+        """Why the mission is blocked (empty while it is not)."""
         return self.mission.message
+
+    @property
+    def detours(self) -> list[dict]:
+        """The rescue manoeuvres the leading member planned (final plans)."""
+        return list(self.mission.detours)
 
     def _advance_mission(self, t: float, leaders: np.ndarray, alive: np.ndarray,
                          active: np.ndarray) -> None:

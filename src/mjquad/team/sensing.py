@@ -12,10 +12,28 @@ import numpy as np
 
 from mjquad.physics.arena import OBSTACLE_GROUP
 
-#: MJCF geom group of the arena's obstacles; the rays are masked to it.
+
+class ObstacleSensor:
+    """Role: the obstacle sensor of each drone. The default senses nothing."""
+
+    def reset(self) -> None:
+        """Starts an episode (the scan schedule from its first step)."""
+
+    def due(self) -> bool:
+        """Whether this control step scans."""
+        return False
+
+    def scan(self, physics, p_W: np.ndarray, body_ids: np.ndarray,
+             active: np.ndarray) -> list[np.ndarray]:
+        """Hit points of each drone's sensor, a list of (k_i, 3) arrays, m."""
+        return [np.zeros((0, 3)) for _ in range(len(p_W))]
 
 
-class RayFan:
+class NoObstacleSensor(ObstacleSensor):
+    """No obstacle sensor."""
+
+
+class RayFan(ObstacleSensor):
     """``n_rays`` horizontal rays, evenly spaced over 360 degrees, from each drone's CoM.
 
     Args:
@@ -39,6 +57,10 @@ class RayFan:
         self._group[OBSTACLE_GROUP] = 1
         self._geomid = np.zeros(n_rays, dtype=np.int32)
         self._dist = np.zeros(n_rays)
+        self._calls = 0
+
+    def reset(self) -> None:
+        """Scans at the first control step, then every ``every`` steps."""
         self._calls = 0
 
     def due(self) -> bool:
