@@ -34,7 +34,7 @@ def main() -> None:
         for _ in range(args.generations):
             ev.costs(X)
         per_gen = (time.perf_counter() - t0) / args.generations
-        physics, task = next(iter(ev._worlds.values()))
+        physics, task = next(iter(ev.worlds.values()))
         model, data = physics.model.ptr, mujoco.MjData(physics.model.ptr)
         # Bare stepping from the rollout's own hover state (drones in the air, held by
         # constant hover ctrl and lift): the physics cost the rollouts pay, without Python.

@@ -44,6 +44,7 @@ def test_without_obstacles_the_guide_is_the_nominal_mission():
         np.testing.assert_allclose(g.leader(t).p_W, m.leader(t + 0.01).p_W, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_without_obstacles_references_are_untouched():
     sc = dataclasses.replace(scenario.load("free"), duration_s=60.0)
     built = sim.build(sc)
@@ -70,6 +71,7 @@ def paper_run():
     return sim.run(scenario.load("obstacle")), scenario.load("obstacle")
 
 
+@pytest.mark.slow
 def test_paper_obstacle_scenario(paper_run):
     r, sc = paper_run
     team = r.metrics["team"]
@@ -93,6 +95,7 @@ def test_paper_obstacle_scenario(paper_run):
     assert 20.0 - 3.0 < face - tr.p_W[k, :, 0].max() <= 20.0 + 0.5
 
 
+@pytest.mark.slow
 def test_obstacle_beside_the_path_needs_no_manoeuvre():
     r, sc = _obstacle_run([Obstacle("cylinder", (150.0, 40.0, 10.0), (5.0, 20.0))])
     assert r.status == "completed" and r.metrics["team"]["mission_complete"]
@@ -100,6 +103,7 @@ def test_obstacle_beside_the_path_needs_no_manoeuvre():
     assert r.metrics["team"]["min_obstacle_clearance_m"] >= sc.safety.clearance_m
 
 
+@pytest.mark.slow
 def test_obstacles_in_a_row_each_get_a_manoeuvre():
     r, sc = _obstacle_run([Obstacle("box", (100.0, 0.0, 10.0), (10.0, 20.0, 20.0)),
                            Obstacle("box", (220.0, -5.0, 10.0), (15.0, 15.0, 20.0))])
@@ -109,12 +113,14 @@ def test_obstacles_in_a_row_each_get_a_manoeuvre():
     assert r.metrics["team"]["min_obstacle_clearance_m"] >= sc.safety.clearance_m
 
 
+@pytest.mark.slow
 def test_obstacle_close_to_the_end():
     r, sc = _obstacle_run([Obstacle("box", (280.0, 0.0, 10.0), (10.0, 20.0, 20.0))])
     assert r.status == "completed" and r.metrics["team"]["mission_complete"]
     assert r.metrics["team"]["min_obstacle_clearance_m"] >= sc.safety.clearance_m
 
 
+@pytest.mark.slow
 def test_a_wall_ends_the_run_as_blocked_not_through_it():
     r, sc = _obstacle_run([Obstacle("box", (150.0, 0.0, 10.0), (5.0, 900.0, 20.0))])
     assert r.status == "blocked"
@@ -124,6 +130,7 @@ def test_a_wall_ends_the_run_as_blocked_not_through_it():
     assert not r.metrics["team"]["mission_complete"]
 
 
+@pytest.mark.slow
 def test_avoidance_uses_only_what_the_rays_sense():
     """With the rangefinders switched off the team flies into the obstacle: the avoidance logic
     never reads the obstacle list."""
@@ -133,6 +140,7 @@ def test_avoidance_uses_only_what_the_rays_sense():
     assert not any(e.kind == "rescue" for e in r.events)
 
 
+@pytest.mark.slow
 def test_recording_of_the_obstacle_run(tmp_path, paper_run):
     import subprocess
     import sys

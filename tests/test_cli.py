@@ -8,6 +8,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import pytest
 
 from mjquad.resources import os4_model_path
 
@@ -97,6 +98,7 @@ def test_compare_writes_a_figure_and_both_metrics(tmp_path):
     assert "pid" in r.stdout and "backstepping" in r.stdout
 
 
+@pytest.mark.slow
 def test_more_bad_inputs_are_one_line_errors(tmp_path):
     cases = {
         "start.toml": ('[[obstacles]]\nshape = "box"\ncenter_m = [0, 0, 5]\n'

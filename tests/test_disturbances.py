@@ -96,6 +96,7 @@ def test_dryden_turbulence_statistics():
     np.testing.assert_allclose(turb(0.0, np.zeros((1, 3)))[0], turb.mean_W + u[-1] @ turb.axes)
 
 
+@pytest.mark.slow
 def test_wind_acts_through_the_drag_model():
     r = sim.run(scenario.load("wind"))
     tr = r.trajectory

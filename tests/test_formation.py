@@ -90,6 +90,7 @@ def _formation_error(r, t0, t1):
     return float(err[followers].max())
 
 
+@pytest.mark.slow
 def test_free_flight_keeps_the_formation_through_turns():
     r = _run("free")
     t = r.metrics["team"]
@@ -101,6 +102,7 @@ def test_free_flight_keeps_the_formation_through_turns():
     assert t["min_separation_m"] >= 0.9 * 10.0
 
 
+@pytest.mark.slow
 def test_reconfiguration_is_collision_free_and_settles():
     r = _run("reconfigure")
     sc = scenario.load("reconfigure")
@@ -129,6 +131,7 @@ def failure_run():
     return _run("failure")
 
 
+@pytest.mark.slow
 def test_follower_failure_is_noticed_and_the_team_reforms(failure_run):
     r = failure_run
     lost = [e for e in r.events if e.kind == "member_lost"]
@@ -152,6 +155,7 @@ def test_leader_failure_hands_over_and_the_mission_completes(failure_run):
     assert failed == {0, 3}
 
 
+@pytest.mark.slow
 def test_latency_and_packet_loss_degrade_but_do_not_break(failure_run):
     lossy = _run("failure", comms=scenario.Comms(latency_s=0.1, loss=0.3))
     assert lossy.status == "completed" and lossy.metrics["team"]["mission_complete"]

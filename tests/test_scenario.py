@@ -59,6 +59,24 @@ BAD = [
     ('[[reconfigure]]\nat_s = 5\nformation = "star"\n',
      "reconfigure[0].formation = 'star': must be one of"),
     ('[physics\n', "invalid TOML"),
+    ('bogus = true\n', "bogus = true: unknown key (known: name, description, duration_s, seed, "
+     "physics, controller, team, mission, safety, sensors, wind, comms, obstacles, failures, "
+     "reconfigure)"),
+    ('[physics]\nintegrator = "RK4"\n',
+     "physics.integrator = 'RK4': must be one of Euler, implicitfast, implicit"),
+    ('[wind]\nkind = "hurricane"\n',
+     "wind.kind = 'hurricane': must be one of none, constant, gusts, turbulence"),
+    ('[wind]\ndirection = [0, 0, 0]\n', "wind.direction = [0, 0, 0]: must not be the zero vector"),
+    ('[wind]\nkind = "constant"\n', "wind.speed_mps = 0.0: must be > 0 for wind.kind = 'constant'"),
+    ('obstacles = 3\n', "obstacles = 3: must be an array of tables ([[obstacles]])"),
+    ('obstacles = [3]\n', "obstacles[0] = 3: must be a table"),
+    ('[[obstacles]]\nshape = "cylinder"\ncenter_m = [30, 0, 0.5]\nsize_m = [1, 2]\n',
+     "obstacles[0].center_m = [30.0, 0.0, 0.5]: puts the obstacle below the floor"),
+    ('duration_s = 10\n[[failures]]\ndrone = 0\n',
+     "failures[0] = {drone = 0}: missing key(s) at_s"),
+    ('[mission]\nwaypoints_m = [[1, 2, 3]]\n',
+     "mission.waypoints_m = [[1, 2, 3]]: item 0 must be a list of 2 numbers"),
+    ('source = "x"\n', "source = 'x': unknown key"),
 ]
 
 
@@ -81,3 +99,19 @@ def test_unknown_scenario_name_lists_the_built_ins():
 def test_missing_file():
     with pytest.raises(scenario.ScenarioError, match="no such file"):
         scenario.load("/nonexistent/x.toml")
+
+
+def test_two_vectors_get_z_zero_and_numbers_become_floats(tmp_path):
+    path = _write(tmp_path, '[team]\nsize = 2\nformation = "custom"\nspacing_m = 8\n'
+                  'offsets_m = [[0, 0], [-10, 5, 1]]\n'
+                  '[wind]\nkind = "constant"\nspeed_mps = 3\ndirection = [1, 1]\n')
+    sc = scenario.load(path)
+    assert sc.team == scenario.Team(2, 0, "custom", 8.0, ((0.0, 0.0, 0.0), (-10.0, 5.0, 1.0)))
+    assert sc.wind.direction == (1.0, 1.0, 0.0) and type(sc.wind.speed_mps) is float
+    assert sc.name == "bad" and sc.source == str(path)
+
+
+def test_from_dict_defaults():
+    sc = scenario.from_dict({})
+    assert sc == scenario.Scenario(name="scenario")
+    assert sc.source == "<memory>"

@@ -46,6 +46,7 @@ def test_unstable_candidates_get_a_finite_penalty():
     assert terms["unstable"][0] >= tuning.UNSTABLE_PENALTY
 
 
+@pytest.mark.slow
 def test_quick_budget_lowers_the_cost_and_repeats_under_a_seed(altitude):
     a = tuning.tune(altitude, budget="quick", seed=3)
     assert a.after_cost < 0.5 * a.before_cost
@@ -55,6 +56,7 @@ def test_quick_budget_lowers_the_cost_and_repeats_under_a_seed(altitude):
     assert a.gains == b.gains and a.after_cost == b.after_cost
 
 
+@pytest.mark.slow
 def test_tune_command_writes_a_loadable_gain_file(tmp_path):
     out = tmp_path / "g.toml"
     env = dict(os.environ, MUJOCO_GL="disable")

@@ -159,6 +159,8 @@ class Evaluator:
         self.tests = LOOP_TESTS[loop]
         self.dt, self.cdt, self.duration = physics_timestep_s, control_timestep_s, duration_s
         self.evaluations = 0
+        #: Compiled worlds by team size: (physics, task), built once and reused.
+        self.worlds: dict[int, tuple] = {}
 
     def costs(self, X: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Total cost (P,) and its named terms, each (P,), for P candidates (P, D)."""
@@ -234,7 +236,7 @@ class Evaluator:
 
     def _world(self, n: int, state: TeamState):
         """A compiled world of n drones and its task, built once per size and reused."""
-        cache = self.__dict__.setdefault("_worlds", {})
+        cache = self.worlds
         if n not in cache:
             arena = TeamArena(n_drones=n, physics_timestep_s=self.dt)
             physics = sim.compile_arena(arena)

@@ -52,11 +52,3 @@ def pid_pole_placement(params: VehicleParams, *, max_tilt_rad: float = 0.35,
         xy_kp=float(c[5] / bW), xy_kd=float(c[4] / bW), xy_ki=0.0,
         max_tilt_rad=max_tilt_rad,
     )
-
-
-def print_default() -> None:
-    """Prints the default PID gains of the shipped OS4 model as a gain-file table."""
-    from mjquad.io.gains import dump
-    from mjquad.physics.vehicle import shipped_params
-
-    print(dump("pid", pid_pole_placement(shipped_params())), end="")

@@ -1,23 +1,25 @@
-"""Gain files (TOML): presets shipped in ``gains/`` or a user's file; validated on load."""
+"""Gain files (TOML): presets shipped in ``gains/`` or a user's file; validated on load.
+
+A gain file holds one table named after the controller (``[pid]``); its keys are the fields of
+that controller's gains dataclass (:data:`mjquad.control.registry.CONTROLLERS`), loaded by the
+generic loader of :mod:`mjquad.io.schema`: fields without a default are required, numbers
+become floats, lists of numbers tuples of floats, strings stay strings. The dataclass's own
+``__post_init__`` then checks the values' ranges.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 from typing import Any
 
-from mjquad.control.backstepping import BacksteppingGains
-from mjquad.control.pid import PIDGains
-from mjquad.io import tomlfile
+from mjquad.control.registry import CONTROLLERS
+from mjquad.io import schema, tomlfile
 from mjquad.resources import resource
 
 
 class GainsError(ValueError):
     """A gain file is unreadable or invalid; the message names file, key and value."""
-
-
-_TYPES = {"pid": PIDGains, "backstepping": BacksteppingGains}
 
 
 def resolve(controller: str, name_or_path: str | Path) -> Path:
@@ -36,48 +38,36 @@ def resolve(controller: str, name_or_path: str | Path) -> Path:
 
 def load(controller: str, name_or_path: str | Path) -> Any:
     """Loads the ``[controller]`` table of a gain file into that controller's gains dataclass."""
-    if controller not in _TYPES:
-        raise GainsError(f"no gains for controller {controller!r} (known: {', '.join(_TYPES)})")
+    _check_controller(controller)
     path = resolve(controller, name_or_path)
     return from_dict(controller, tomlfile.read(path, GainsError, "gain file"), source=str(path))
 
 
 def from_dict(controller: str, raw: dict[str, Any], *, source: str = "<memory>") -> Any:
-    """Builds and validates gains from a parsed document (see :func:`load`)."""
-    cls = _TYPES[controller]
+    """Builds and validates gains from a parsed document (see :func:`load`).
+
+    Args:
+        controller: A name in :data:`mjquad.control.registry.CONTROLLERS`.
+        raw: The parsed document; only its ``[controller]`` table is read.
+        source: File name that prefixes error messages.
+
+    Raises:
+        GainsError: one line, ``<file>: <key> = <value>: <reason>`` for a bad key, or
+            ``<file>: <reason>`` for a range the gains dataclass rejects.
+    """
+    _check_controller(controller)
     if controller not in raw or not isinstance(raw[controller], dict):
         raise GainsError(f"{source}: missing table [{controller}]")
-    table = raw[controller]
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    for key, value in table.items():
-        if key not in fields:
-            raise GainsError(f"{source}: {controller}.{key} = {value!r}: unknown key "
-                             f"(known: {', '.join(fields)})")
-    missing = [n for n, f in fields.items()
-               if n not in table and f.default is dataclasses.MISSING]
-    if missing:
-        raise GainsError(f"{source}: [{controller}] missing key(s) {', '.join(missing)}")
-    kwargs = {}
-    for key, value in table.items():
-        if isinstance(value, list):
-            if not value or not all(_is_num(v) for v in value):
-                raise GainsError(f"{source}: {controller}.{key} = {value!r}: "
-                                 "must be a list of numbers")
-            kwargs[key] = tuple(float(v) for v in value)
-        elif isinstance(value, str):
-            kwargs[key] = value
-        elif _is_num(value):
-            kwargs[key] = float(value)
-        else:
-            raise GainsError(f"{source}: {controller}.{key} = {value!r}: must be a number")
     try:
-        return cls(**kwargs)
-    except (TypeError, ValueError) as e:
+        return schema.load(CONTROLLERS[controller].gains_type, raw[controller], path=controller)
+    except (TypeError, ValueError) as e:  # SchemaError, or the dataclass's __post_init__
         raise GainsError(f"{source}: {e}") from None
 
 
-def _is_num(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+def _check_controller(controller: str) -> None:
+    if controller not in CONTROLLERS:
+        raise GainsError(f"no gains for controller {controller!r} "
+                         f"(known: {', '.join(CONTROLLERS)})")
 
 
 def dump(controller: str, gains: Any, header: str = "") -> str:
