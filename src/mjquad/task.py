@@ -13,6 +13,7 @@ arena, and holds only the hooks. One control step (composer's order):
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 from dm_control import composer
@@ -47,6 +48,8 @@ class TeamTask(composer.Task):
         crash_speed_mps: Floor impact speed above which a drone has crashed.
         end_on_crash: End the episode when a drone crashes (else cut that drone's motors
             and go on: batched tuning, where each drone is a separate candidate).
+        log_factory: Makes the episode's sample log for N drones (called at each reset);
+            anything with :class:`~mjquad.io.log.TrajectoryLog`'s ``append`` and ``freeze``.
 
     Raises:
         ValueError: if the control period is not a multiple of the physics step, or the
@@ -55,7 +58,8 @@ class TeamTask(composer.Task):
 
     def __init__(self, arena: TeamArena, parts: TeamParts, episode: Episode, *,
                  control_timestep_s: float, crash_speed_mps: float = 2.0,
-                 end_on_crash: bool = True) -> None:
+                 end_on_crash: bool = True,
+                 log_factory: Callable[[int], TrajectoryLog] = TrajectoryLog) -> None:
         self._arena = arena
         self.set_timesteps(control_timestep=control_timestep_s,
                            physics_timestep=arena.mjcf_model.option.timestep)
@@ -68,6 +72,7 @@ class TeamTask(composer.Task):
         self.params = parts.params
         self.crash_speed_mps = crash_speed_mps
         self.end_on_crash = end_on_crash
+        self.log_factory = log_factory
         self.mixer = Mixer(self.params)
         self.crashed: set[int] = set()
         self.sensed: list[tuple[float, np.ndarray]] = []
@@ -143,7 +148,7 @@ class TeamTask(composer.Task):
         self.sensed = []
         self.crashed = set()
         self.status, self.message = "completed", ""
-        self.log = TrajectoryLog(n)
+        self.log = self.log_factory(n)
         self._geom_drone = np.full(physics.model.ngeom, -1)
         for i, ids in enumerate(self.view.geom_ids):
             self._geom_drone[ids] = i
