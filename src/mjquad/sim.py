@@ -202,6 +202,11 @@ def route_of(sc: Scenario) -> Route:
                  yaw_rad=float(np.radians(m.yaw_deg)))
 
 
+def guidance_period_s(sc: Scenario) -> float:
+    """Period of the guidance layer: ``physics.guidance_timestep_s``, or the control period."""
+    return sc.physics.guidance_timestep_s or sc.physics.control_timestep_s
+
+
 def reference_part(sc: Scenario, mission: Mission, hull_radius: float) -> LeaderFollower:
     """The team's leader-follower reference source (formation, radio, avoidance)."""
     n = sc.team.size
@@ -219,7 +224,7 @@ def reference_part(sc: Scenario, mission: Mission, hull_radius: float) -> Leader
                             max_detour_m=s.max_detour_m)
     return LeaderFollower(mission, plan, n, sc.team.leader,
                           LinkConfig(c.latency_s, c.loss, c.timeout_s),
-                          sc.physics.control_timestep_s, avoidance=avoid)
+                          guidance_period_s(sc), avoidance=avoid)
 
 
 def build(sc: Scenario, *, controller: str | None = None, gains: str | None = None,
@@ -251,10 +256,16 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     heading0 = (float(np.arctan2(mission.seg_dir[0][1], mission.seg_dir[0][0]))
                 if len(mission.seg_dir) else route.yaw_rad)
     offsets = formation.rotate(initial_slots_B(sc), heading0)
-    physics = compile_arena(arena)
-    params = vehicle_params(physics, arena)
+    # Parameters, hull and landed height from one vehicle compiled alone in the same world
+    # options (every member is built from the same file): compiling the whole team here would
+    # cost as much as the environment's own compile.
+    probe_arena = TeamArena(n_drones=1, physics_timestep_s=sc.physics.timestep_s,
+                            integrator=sc.physics.integrator,
+                            linear_transmission=linear_transmission)
+    physics = compile_arena(probe_arena)
+    params = vehicle_params(physics, probe_arena)
     model = physics.model.ptr
-    base_id = model.body(arena.drones[0].mjcf_model.model + "/").id
+    base_id = model.body(probe_arena.drones[0].mjcf_model.model + "/").id
     # Standing on the floor below the start of each slot, rotors at rest.
     z0 = landed_height_m(model, base_id) + 1e-4
     start = np.column_stack([np.broadcast_to(sc.mission.start_m, (n, 2)) + offsets[:, :2],
@@ -279,7 +290,8 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     episode = Episode(initial_state=initial, seed=seed,
                       failures=tuple((f.drone, f.at_s) for f in sc.failures))
     task = TeamTask(arena, built_parts, episode,
-                    control_timestep_s=sc.physics.control_timestep_s)
+                    control_timestep_s=sc.physics.control_timestep_s,
+                    guidance_timestep_s=guidance_period_s(sc))
     env = composer.Environment(
         # Half a control step below the duration, so float round-off cannot add a step.
         task, time_limit=sc.duration_s - 0.5 * sc.physics.control_timestep_s,

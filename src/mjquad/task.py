@@ -50,6 +50,9 @@ class TeamTask(composer.Task):
             and go on: batched tuning, where each drone is a separate candidate).
         log_factory: Makes the episode's sample log for N drones (called at each reset);
             anything with :class:`~mjquad.io.log.TrajectoryLog`'s ``append`` and ``freeze``.
+        guidance_timestep_s: Period of the reference source (radio, formation, avoidance), an
+            integer multiple of the control period; None for every control step. Between
+            updates each drone's reference moves on at its reference velocity.
 
     Raises:
         ValueError: if the control period is not a multiple of the physics step, or the
@@ -59,7 +62,8 @@ class TeamTask(composer.Task):
     def __init__(self, arena: TeamArena, parts: TeamParts, episode: Episode, *,
                  control_timestep_s: float, crash_speed_mps: float = 2.0,
                  end_on_crash: bool = True,
-                 log_factory: Callable[[int], TrajectoryLog] = TrajectoryLog) -> None:
+                 log_factory: Callable[[int], TrajectoryLog] = TrajectoryLog,
+                 guidance_timestep_s: float | None = None) -> None:
         self._arena = arena
         self.set_timesteps(control_timestep=control_timestep_s,
                            physics_timestep=arena.mjcf_model.option.timestep)
@@ -73,6 +77,12 @@ class TeamTask(composer.Task):
         self.crash_speed_mps = crash_speed_mps
         self.end_on_crash = end_on_crash
         self.log_factory = log_factory
+        ratio = 1.0 if guidance_timestep_s is None else guidance_timestep_s / control_timestep_s
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ValueError(f"guidance_timestep_s must be an integer multiple of the control "
+                             f"timestep {control_timestep_s}, got {guidance_timestep_s!r}")
+        #: Control steps per guidance update.
+        self.guidance_every = int(round(ratio))
         self.mixer = Mixer(self.params)
         self.crashed: set[int] = set()
         self.sensed: list[tuple[float, np.ndarray]] = []
@@ -155,6 +165,9 @@ class TeamTask(composer.Task):
         self._floor_id = physics.bind(self._arena.floor).element_id
         self._u = np.zeros((n, 4))
         self._ref = None
+        self._guide_t = 0.0
+        self._steps = 0
+        self._pending_hits: list[np.ndarray] | None = None
         self._wrench_B = np.zeros((n, 3, 2))
         self.thrust_n = np.zeros((n, 4))
 
@@ -169,10 +182,21 @@ class TeamTask(composer.Task):
         if parts.obstacle_sensor.due():
             hits = parts.obstacle_sensor.scan(physics, state.p_W, self.view.body_ids,
                                               self.active)
-            parts.reference.sense(hits)
             if any(len(h) for h in hits):
                 self.sensed.append((t, np.concatenate([h for h in hits if len(h)])))
-        ref = parts.reference(t, state, self.active)
+            self._pending_hits = (hits if self._pending_hits is None else
+                                  [np.concatenate([a, b]) for a, b in
+                                   zip(self._pending_hits, hits, strict=True)])
+        if self._steps % self.guidance_every == 0:
+            if self._pending_hits is not None:
+                parts.reference.sense(self._pending_hits)
+                self._pending_hits = None
+            ref = parts.reference(t, state, self.active)
+            self._guide_ref, self._guide_t = ref, t
+        else:  # between guidance updates: move on at the reference velocity
+            g = self._guide_ref
+            ref = dataclasses.replace(g, p_W=g.p_W + g.v_W * (t - self._guide_t))
+        self._steps += 1
         self._ref = ref
         if parts.controller is not None:
             u = parts.controller.compute(meas, ref, self.control_timestep)

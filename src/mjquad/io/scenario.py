@@ -72,6 +72,10 @@ class Physics:
                             doc="Physics timestep (at most 0.01 s for the rotor dynamics)")
     control_timestep_s: float = key(0.01, check=positive, unit="s",
                                     doc="Control period, an integer multiple of timestep_s")
+    guidance_timestep_s: float = key(
+        0.0, check=non_negative, unit="s",
+        doc="Period of the guidance layer (radio, leader-follower, formation, avoidance); "
+            "an integer multiple of control_timestep_s, or 0 for every control step")
     integrator: str = key("Euler", check=one_of(_INTEGRATORS), doc="MuJoCo integrator")
     air_density_kgpm3: float = key(1.293, check=non_negative, unit="kg/m^3",
                                    doc="Air density seen by rotors and body drag")
@@ -294,6 +298,12 @@ def _rules(sc: Scenario, raw: dict[str, Any]) -> None:
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
         raise SchemaError("physics.control_timestep_s", ph.control_timestep_s,
                           f"must be an integer multiple of physics.timestep_s = {ph.timestep_s}")
+    if ph.guidance_timestep_s:
+        ratio = ph.guidance_timestep_s / ph.control_timestep_s
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise SchemaError("physics.guidance_timestep_s", ph.guidance_timestep_s,
+                              "must be 0 or an integer multiple of physics.control_timestep_s = "
+                              f"{ph.control_timestep_s}")
     if ph.control_timestep_s > sc.duration_s:
         raise SchemaError("physics.control_timestep_s", ph.control_timestep_s,
                           f"must not exceed duration_s = {sc.duration_s}")

@@ -17,6 +17,7 @@ from the same ctrl. The tests check that both forms step identically.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,49 +59,10 @@ class Quadrotor(composer.Entity):
                 MuJoCo rendering, and cost kinematics time in large teams.
         """
         path = Path(model_path) if model_path is not None else os4_model_path()
-        self._mjcf_root = mjcf.from_path(str(path))
+        self._mjcf_root, inertial = _processed(str(path), visual_geoms)
         self._mjcf_root.model = name
         self._linear_transmission = linear_transmission
-        root = self._mjcf_root
-        base = root.find("body", "base")
-        if base is None:
-            raise ValueError(f"{path}: the vehicle's root body must be named 'base'")
-        joints = base.find_all("joint")
-        if len(joints) != 1 or joints[0].tag != "freejoint":
-            raise ValueError(f"{path}: the vehicle must have exactly one joint, a freejoint")
-        for attr in ("pos", "quat", "euler", "axisangle", "xyaxes", "zaxis"):
-            v = getattr(base, attr)
-            if v is not None and not np.allclose(v, [0, 0, 0] if attr != "quat" else [1, 0, 0, 0]):
-                raise ValueError(f"{path}: body 'base' must have no {attr} (got {list(v)})")
-        if base.find_all("body"):
-            raise ValueError(f"{path}: body 'base' must have no child bodies")
-        if base.inertial is None:
-            raise ValueError(f"{path}: body 'base' needs an explicit <inertial>")
-        self._inertial = base.inertial.get_attributes()
-        childclass = base.childclass
-        referrers = [
-            (el, el.site.name) for el in root.find_all("actuator") + root.find_all("sensor")
-            if getattr(el, "site", None) is not None
-        ]
-        moved: dict[str, mjcf.Element] = {}
-        for child in list(base.all_children()):
-            if child.tag in ("inertial", "freejoint", "joint"):
-                continue
-            attrs = child.get_attributes()
-            child_name = child.name
-            child.remove()
-            if "dclass" not in attrs and childclass is not None:
-                attrs["dclass"] = childclass
-            dclass = attrs.get("dclass")
-            if child.tag == "geom" and not visual_geoms and dclass is not None \
-                    and dclass.dclass == "visual":
-                continue
-            moved[child_name] = root.worldbody.add(child.tag, **attrs)
-        base.remove()
-        for element, site_name in referrers:
-            element.site = moved[site_name]
-        for key in root.find_all("key"):
-            key.remove()
+        self._inertial = dict(inertial)
         self._base = None
         self._thrust = [self._mjcf_root.find("actuator", f"thrust{i + 1}") for i in range(ROTORS)]
         self._drag = [self._mjcf_root.find("actuator", f"drag{i + 1}") for i in range(ROTORS)]
@@ -118,7 +80,7 @@ class Quadrotor(composer.Entity):
         ]
         if missing:
             raise ValueError(f"{path}: missing elements {missing}")
-        self._site_frames = _site_frames(path)
+        self._site_frames = _site_frames_cached(str(path), path.stat().st_mtime_ns)
         # Spin from the drag gear as written (site frame): the drag torque opposes the spin.
         spin = [-np.sign(float(a.gear[5])) if a.gear is not None else 0.0 for a in self._drag]
         if 0.0 in spin:
@@ -209,9 +171,58 @@ class Quadrotor(composer.Entity):
         return self._force_dir_B.copy()
 
 
-def _site_frames(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+
+def _processed(path: str, visual_geoms: bool) -> tuple[mjcf.RootElement, dict]:
+    """The vehicle file parsed and flattened (see :meth:`Quadrotor._build`), and the base
+    body's inertial attributes. (A deep copy of one parsed tree costs as much as parsing.)"""
+    path = Path(path)
+    root = mjcf.from_path(str(path))
+    base = root.find("body", "base")
+    if base is None:
+        raise ValueError(f"{path}: the vehicle's root body must be named 'base'")
+    joints = base.find_all("joint")
+    if len(joints) != 1 or joints[0].tag != "freejoint":
+        raise ValueError(f"{path}: the vehicle must have exactly one joint, a freejoint")
+    for attr in ("pos", "quat", "euler", "axisangle", "xyaxes", "zaxis"):
+        v = getattr(base, attr)
+        if v is not None and not np.allclose(v, [0, 0, 0] if attr != "quat" else [1, 0, 0, 0]):
+            raise ValueError(f"{path}: body 'base' must have no {attr} (got {list(v)})")
+    if base.find_all("body"):
+        raise ValueError(f"{path}: body 'base' must have no child bodies")
+    if base.inertial is None:
+        raise ValueError(f"{path}: body 'base' needs an explicit <inertial>")
+    inertial = base.inertial.get_attributes()
+    childclass = base.childclass
+    referrers = [
+        (el, el.site.name) for el in root.find_all("actuator") + root.find_all("sensor")
+        if getattr(el, "site", None) is not None
+    ]
+    moved: dict[str, mjcf.Element] = {}
+    for child in list(base.all_children()):
+        if child.tag in ("inertial", "freejoint", "joint"):
+            continue
+        attrs = child.get_attributes()
+        child_name = child.name
+        child.remove()
+        if "dclass" not in attrs and childclass is not None:
+            attrs["dclass"] = childclass
+        dclass = attrs.get("dclass")
+        if child.tag == "geom" and not visual_geoms and dclass is not None \
+                and dclass.dclass == "visual":
+            continue
+        moved[child_name] = root.worldbody.add(child.tag, **attrs)
+    base.remove()
+    for element, site_name in referrers:
+        element.site = moved[site_name]
+    for key in root.find_all("key"):
+        key.remove()
+    return root, inertial
+
+
+@functools.lru_cache(maxsize=16)
+def _site_frames_cached(path: str, mtime_ns: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Body-frame position (3,) and orientation (3, 3) of every site of the standalone model."""
-    model = mujoco.MjModel.from_xml_path(str(path))
+    model = mujoco.MjModel.from_xml_path(path)
     frames = {}
     for i in range(model.nsite):
         R = np.zeros(9)
