@@ -3,7 +3,9 @@
 Evaluates generations of 200 candidates (the seed's population) for each loop, after one
 warm-up generation that compiles the world, and extrapolates the paper's budget of 800
 generations. Also prints the bare ``mj_step`` rate of the same compiled world, measured in
-the same run. Usage: ``python benchmarks/bench_tuning.py [--controller pid] [--generations 3]``.
+the same run. ``--workers 2`` flies the chunks of each generation in two processes (the
+bare rate is then that of one chunk's world, times the number of chunks).
+Usage: ``python benchmarks/bench_tuning.py [--controller pid] [--generations 3] [--workers 2]``.
 """
 
 from __future__ import annotations
@@ -23,9 +25,13 @@ def main() -> None:
     ap.add_argument("--controller", default="pid", choices=("pid", "backstepping"))
     ap.add_argument("--generations", type=int, default=3)
     ap.add_argument("--population", type=int, default=200)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--loops", nargs="+", default=["altitude", "attitude", "all"])
     args = ap.parse_args()
-    for loop in ("altitude", "attitude", "all"):
-        ev = tuning.Evaluator(args.controller, loop, gains.load(args.controller, "default"))
+    for loop in args.loops:
+        ev = tuning.Evaluator(args.controller, loop, gains.load(args.controller, "default"),
+                              workers=args.workers)
+        bench_ev = tuning.Evaluator(args.controller, loop, ev.base)
         x0 = tuning.encode(ev.base, ev.genes)
         rng = np.random.default_rng(0)
         X = x0 + 0.2 * rng.standard_normal((args.population, len(x0)))
@@ -34,7 +40,8 @@ def main() -> None:
         for _ in range(args.generations):
             ev.costs(X)
         per_gen = (time.perf_counter() - t0) / args.generations
-        physics, task = next(iter(ev.worlds.values()))
+        bench_ev.costs(X[:ev.chunk_size])  # one chunk's world, in this process
+        physics, task = next(iter(bench_ev.worlds.values()))
         model, data = physics.model.ptr, mujoco.MjData(physics.model.ptr)
         # Bare stepping from the rollout's own hover state (drones in the air, held by
         # constant hover ctrl and lift): the physics cost the rollouts pay, without Python.
@@ -47,8 +54,9 @@ def main() -> None:
         steps = int(round(ev.duration / ev.dt))
         t0 = time.perf_counter()
         mujoco.mj_step(model, data, steps)
-        bare = time.perf_counter() - t0
+        bare = (time.perf_counter() - t0) * int(np.ceil(args.population / ev.chunk_size))
         assert data.ncon == 0, "bare benchmark state should be contact-free"
+        ev.close()
         n_drones = args.population * len(ev.tests)
         print(f"{loop:<9} {n_drones:>4} drones/generation: {per_gen:6.2f} s per generation, "
               f"{args.population / per_gen:6.0f} evaluations/s, paper budget (800 generations) "

@@ -74,3 +74,31 @@ def test_tune_command_writes_a_loadable_gain_file(tmp_path):
                        env=env, cwd=tmp_path)
     assert r.returncode == 2 and "bad.toml" in r.stderr and "alpha" in r.stderr
     json.dumps({"ok": True})
+
+
+@pytest.mark.slow
+def test_costs_and_the_search_do_not_depend_on_the_number_of_workers():
+    base = gains.load("pid", "default")
+    serial = tuning.Evaluator("pid", "altitude", base, chunk_size=4)
+    pool = tuning.Evaluator("pid", "altitude", base, chunk_size=4, workers=2)
+    try:
+        x0 = tuning.encode(base, serial.genes)
+        X = x0 + 0.3 * np.random.default_rng(1).standard_normal((10, len(x0)))
+        a, terms_a = serial.costs(X)
+        b, terms_b = pool.costs(X)
+        np.testing.assert_array_equal(a, b)  # bit for bit: same chunks, same worlds
+        for name in terms_a:
+            np.testing.assert_array_equal(terms_a[name], terms_b[name])
+        r1 = tuning.tune(serial, budget="quick", seed=5)
+        r2 = tuning.tune(pool, budget="quick", seed=5)
+        assert r1.gains == r2.gains and r1.after_cost == r2.after_cost
+    finally:
+        pool.close()
+
+
+def test_bad_worker_and_chunk_counts_are_refused():
+    base = gains.load("pid", "default")
+    with pytest.raises(ValueError, match="workers must be >= 1, got 0"):
+        tuning.Evaluator("pid", "altitude", base, workers=0)
+    with pytest.raises(ValueError, match="chunk_size must be >= 1, got 0"):
+        tuning.Evaluator("pid", "altitude", base, chunk_size=0)

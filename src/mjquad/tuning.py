@@ -21,7 +21,10 @@ crashed or left the test's envelope (it never stops the run).
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing
+import signal
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +41,8 @@ from mjquad.team.reference import FixedReference
 OVERSHOOT_WEIGHT = 5.0
 UNSTABLE_PENALTY = 100.0
 TEST_DURATION_S = 4.0
+#: Candidates per rollout world (see :class:`Evaluator`).
+CHUNK_SIZE = 50
 SPACING_M = 25.0
 
 #: Tests: (name, stepped quantity, step size). Altitude in m, angles in rad, x in m.
@@ -146,10 +151,21 @@ class Evaluator:
         base: Gains the genes modify (e.g. a preset).
         physics_timestep_s, control_timestep_s: As in the scenarios.
         duration_s: Closed-loop time of each test (>= 4 s).
+        workers: Processes that fly the chunks of a population side by side (1: in this
+            process).
+        chunk_size: Candidates per rollout world. A population is always cut into chunks of
+            this size, whatever the number of workers, so every candidate flies in the same
+            world layout and the costs, bit for bit, and so the search, do not depend on
+            ``workers``.
     """
 
     def __init__(self, controller: str, loop: str, base, *, physics_timestep_s: float = 0.005,
-                 control_timestep_s: float = 0.01, duration_s: float = TEST_DURATION_S) -> None:
+                 control_timestep_s: float = 0.01, duration_s: float = TEST_DURATION_S,
+                 workers: int = 1, chunk_size: int = CHUNK_SIZE) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers!r}")
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1, got {chunk_size!r}")
         if loop not in LOOP_TESTS:
             raise ValueError(f"loop must be one of {', '.join(LOOP_TESTS)}, got {loop!r}")
         if duration_s < 4.0:
@@ -161,10 +177,37 @@ class Evaluator:
         self.evaluations = 0
         #: Compiled worlds by team size: (physics, task), built once and reused.
         self.worlds: dict[int, tuple] = {}
+        self.workers, self.chunk_size = workers, chunk_size
+        self._pool: ProcessPoolExecutor | None = None
 
     def costs(self, X: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Total cost (P,) and its named terms, each (P,), for P candidates (P, D)."""
         X = np.atleast_2d(X)
+        chunks = [X[k:k + self.chunk_size] for k in range(0, len(X), self.chunk_size)]
+        if self.workers > 1 and len(chunks) > 1:
+            parts = list(self._executor().map(_worker_terms, chunks))
+        else:
+            parts = [self.chunk_terms(c) for c in chunks]
+        terms = {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
+        self.evaluations += len(X)
+        return sum(terms.values()), terms
+
+    def close(self) -> None:
+        """Stops the worker processes (if any)."""
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+
+    def _executor(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            args = (self.controller, self.loop, self.base, self.dt, self.cdt, self.duration)
+            self._pool = ProcessPoolExecutor(
+                self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_init_worker, initargs=args)
+        return self._pool
+
+    def chunk_terms(self, X: np.ndarray) -> dict[str, np.ndarray]:
+        """The named cost terms, each (P,), of P candidates flown in one world."""
         P, T = len(X), len(self.tests)
         run = self._rollout(X)
         y, start, step = run["y"], run["start"], run["step"]
@@ -175,9 +218,7 @@ class Evaluator:
         mse = np.where(bad, 0.0, mse)
         terms = {"mse": mse, "overshoot": OVERSHOOT_WEIGHT * np.where(bad, 0.0, overshoot),
                  "unstable": np.where(bad, UNSTABLE_PENALTY, 0.0)}
-        per_candidate = {k: v.reshape(P, T).sum(axis=1) for k, v in terms.items()}
-        self.evaluations += P
-        return sum(per_candidate.values()), per_candidate
+        return {k: v.reshape(P, T).sum(axis=1) for k, v in terms.items()}
 
     def step_metrics(self, gains) -> dict[str, dict]:
         """Rise time, overshoot, settling time and MSE of each test for one gain set."""
@@ -246,6 +287,22 @@ class Evaluator:
                             control_timestep_s=self.cdt, end_on_crash=False)
             cache[n] = (physics, task)
         return cache[n]
+
+
+_WORKER: Evaluator | None = None
+
+
+def _init_worker(controller: str, loop: str, base, dt: float, cdt: float,
+                 duration: float) -> None:
+    """Worker process set-up: its own evaluator (and worlds); Ctrl-C is the parent's to handle."""
+    global _WORKER
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _WORKER = Evaluator(controller, loop, base, physics_timestep_s=dt, control_timestep_s=cdt,
+                        duration_s=duration)
+
+
+def _worker_terms(X: np.ndarray) -> dict[str, np.ndarray]:
+    return _WORKER.chunk_terms(X)
 
 
 def _quantity(tr, quantity: list[str]) -> np.ndarray:

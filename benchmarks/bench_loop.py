@@ -1,0 +1,189 @@
+"""Full-loop benchmark: real-time factors of the whole control loop against bare mj_step.
+
+Flies the ``free`` mission (take-off, a straight leg, turns) in a wedge for N = 1, 10, 100
+drones and, in the same process and on the very model the simulation compiled, times bare
+``mujoco.mj_step`` (drones held in hover by constant ctrl and xfrc_applied, no Python in the
+loop). Prints, per team size: the build time, the full-loop and bare real-time factors and their
+ratio, and where one control step's wall time goes:
+
+    physics    MuJoCo's own stepping: the run's steps at the bare mj_step rate
+    substep    the per-physics-step work of the task: thrust, aerodynamics, ctrl/xfrc, motor lag
+    control    sensors, controller and mixer
+    guidance   the reference source: radio, leader-follower, formation, avoidance
+    logging    the per-step sample log
+    other      composer's own step (observables, hooks), checks, contacts
+and, separately, the time to write the rerun recording of the run.
+
+Usage:
+    python benchmarks/bench_loop.py [--sizes 1 10 100] [--duration 30] [--dt 0.005]
+        [--control-dt 0.01] [--guidance-dt 0] [--record]
+
+Measured numbers belong in the README; nothing here asserts a speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from mjquad import sim
+from mjquad.io import scenario
+from mjquad.io.log import TrajectoryLog
+from mjquad.team.reference import ReferenceSource
+
+PHASES = ("physics", "substep", "control", "guidance", "logging", "other")
+
+
+class Timers:
+    """Accumulated wall time per phase, s."""
+
+    def __init__(self) -> None:
+        self.s: dict[str, float] = defaultdict(float)
+
+    def wrap(self, phase: str, fn):
+        def timed(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.s[phase] += time.perf_counter() - t0
+        return timed
+
+
+class TimedReference(ReferenceSource):
+    """Delegates every role method to the real reference source, timing the per-step ones."""
+
+    def __init__(self, inner: ReferenceSource, timers: Timers) -> None:
+        self.inner = inner
+        self.call = timers.wrap("guidance", inner.__call__)
+        self.sense = timers.wrap("guidance", inner.sense)
+        self.telemetry = timers.wrap("guidance", inner.telemetry)
+
+    def reset(self, rng, state) -> None:
+        self.inner.reset(rng, state)
+
+    def __call__(self, t_s, state, active):
+        return self.call(t_s, state, active)
+
+    @property
+    def events(self):
+        return self.inner.events
+
+    @property
+    def status(self) -> str:
+        return self.inner.status
+
+    @property
+    def message(self) -> str:
+        return self.inner.message
+
+    @property
+    def detours(self) -> list[dict]:
+        return self.inner.detours
+
+
+def scenario_for(n: int, duration_s: float, dt: float, control_dt: float,
+                 guidance_dt: float) -> scenario.Scenario:
+    """The ``free`` mission for a wedge of ``n``, at the given rates."""
+    base = scenario.load("free")
+    return dataclasses.replace(
+        base, duration_s=duration_s,
+        team=dataclasses.replace(base.team, size=n, formation="wedge"),
+        physics=dataclasses.replace(base.physics, timestep_s=dt, control_timestep_s=control_dt,
+                                    guidance_timestep_s=guidance_dt))
+
+
+def bare_rate(model: mujoco.MjModel, task, steps: int) -> float:
+    """Real-time factor of bare mj_step on ``model``, drones hovering at 10 m."""
+    data = mujoco.MjData(model)
+    p, view = task.params, task.view
+    data.qpos[view.qpos_idx[:, 2]] = 10.0
+    data.ctrl[view.thrust_ids] = p.hover_thrust_n
+    data.ctrl[view.drag_ids] = p.drag_ratio_m * p.hover_thrust_n
+    data.xfrc_applied[view.body_ids, 2] = p.mass_kg * p.gravity_mps2
+    mujoco.mj_forward(model, data)
+    t0 = time.perf_counter()
+    mujoco.mj_step(model, data, steps)
+    return steps * model.opt.timestep / (time.perf_counter() - t0)
+
+
+def run_one(n: int, args) -> dict:
+    sc = scenario_for(n, args.duration, args.dt, args.control_dt, args.guidance_dt)
+    t0 = time.perf_counter()
+    built = sim.build(sc)
+    build_s = time.perf_counter() - t0
+    task = built.task
+    timers = Timers()
+    # Instrument the public seams of the loop (instance attributes shadow the methods).
+    ref = TimedReference(built.parts.reference, timers)
+    ctrl = built.parts.controller
+    ctrl.compute = timers.wrap("control", ctrl.compute)
+    task.set_episode(reference=ref)
+    task.apply_rotor_forces = timers.wrap("substep", task.apply_rotor_forces)
+    task.mixer.speeds_from_u = timers.wrap("control", task.mixer.speeds_from_u)
+
+    def timed_log(k: int) -> TrajectoryLog:
+        log = TrajectoryLog(k)
+        log.append = timers.wrap("logging", log.append)
+        return log
+
+    task.log_factory = timed_log
+    sensors = built.parts.sensors
+    sensors.measure = timers.wrap("control", sensors.measure)
+    result = sim.execute(built)
+    wall = result.wall_time_s
+    model = built.env.physics.model.ptr
+    bare = bare_rate(model, task, min(result.physics_steps, 20000))
+    rec_s = None
+    if args.record:
+        from mjquad.io.recording import write_rrd
+
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            write_rrd(result, Path(tmp) / "run.rrd")
+            rec_s = time.perf_counter() - t0
+    phases = {k: timers.s[k] for k in PHASES[:-1]}
+    phases["physics"] = result.sim_time_s / bare  # bare mj_step's time for the same steps
+    phases["other"] = wall - sum(phases.values())
+    return {"n": n, "status": result.status, "build_s": build_s, "rtf": result.sim_time_s / wall,
+            "bare": bare, "phases": phases, "wall": wall, "rec_s": rec_s,
+            "steps": result.physics_steps}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 100])
+    ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds per run")
+    ap.add_argument("--dt", type=float, default=0.005, help="physics timestep, s")
+    ap.add_argument("--control-dt", type=float, default=0.01, help="control period, s")
+    ap.add_argument("--guidance-dt", type=float, default=0.0,
+                    help="guidance period, s (0: every control step)")
+    ap.add_argument("--record", action="store_true", help="also time writing the .rrd")
+    args = ap.parse_args()
+    print(f"free mission in a wedge, {args.duration:g} s simulated, physics {args.dt} s, "
+          f"control {args.control_dt} s, guidance {args.guidance_dt or args.control_dt} s")
+    print(f"{'N':>4} {'build s':>8} {'loop x RT':>10} {'bare x RT':>10} {'ratio':>6}  "
+          + " ".join(f"{p:>9}" for p in PHASES) + "   (% of the loop's wall time)")
+    for n in args.sizes:
+        r = run_one(n, args)
+        share = " ".join(f"{100 * r['phases'][p] / r['wall']:>8.1f}%" for p in PHASES)
+        print(f"{n:>4} {r['build_s']:>8.2f} {r['rtf']:>10.1f} {r['bare']:>10.1f} "
+              f"{r['bare'] / r['rtf']:>6.1f}  {share}   [{r['status']}]")
+        per_step_us = 1e6 * r["wall"] / (r["steps"] * args.dt / args.control_dt)
+        line = f"     {per_step_us:.0f} us per control step"
+        if r["rec_s"] is not None:
+            line += (f"; writing the recording {r['rec_s']:.2f} s "
+                     f"(+{100 * r['rec_s'] / r['wall']:.0f} % of the loop)")
+        print(line)
+
+
+if __name__ == "__main__":
+    np.set_printoptions(precision=3)
+    main()
