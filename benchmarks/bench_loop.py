@@ -16,7 +16,7 @@ and, separately, the time to write the rerun recording of the run.
 
 Usage:
     python benchmarks/bench_loop.py [--sizes 1 10 100] [--duration 30] [--dt 0.005]
-        [--control-dt 0.01] [--guidance-dt 0] [--record]
+        [--control-dt 0.01] [--guidance-dt 0] [--record] [--reference]
 
 Measured numbers belong in the README; nothing here asserts a speed.
 """
@@ -126,7 +126,8 @@ def run_one(n: int, args) -> dict:
     ctrl = built.parts.controller
     ctrl.compute = timers.wrap("control", ctrl.compute)
     task.set_episode(reference=ref)
-    task.apply_rotor_forces = timers.wrap("substep", task.apply_rotor_forces)
+    task.fused = not args.reference
+    task.before_substep = timers.wrap("substep", task.before_substep)
     task.mixer.speeds_from_u = timers.wrap("control", task.mixer.speeds_from_u)
 
     def timed_log(k: int) -> TrajectoryLog:
@@ -166,9 +167,12 @@ def main() -> None:
     ap.add_argument("--guidance-dt", type=float, default=0.0,
                     help="guidance period, s (0: every control step)")
     ap.add_argument("--record", action="store_true", help="also time writing the .rrd")
+    ap.add_argument("--reference", action="store_true",
+                    help="the numpy reference path per physics step instead of the fused kernel")
     args = ap.parse_args()
     print(f"free mission in a wedge, {args.duration:g} s simulated, physics {args.dt} s, "
-          f"control {args.control_dt} s, guidance {args.guidance_dt or args.control_dt} s")
+          f"control {args.control_dt} s, guidance {args.guidance_dt or args.control_dt} s, "
+          f"{'numpy reference' if args.reference else 'fused'} substep")
     print(f"{'N':>4} {'build s':>8} {'loop x RT':>10} {'bare x RT':>10} {'ratio':>6}  "
           + " ".join(f"{p:>9}" for p in PHASES) + "   (% of the loop's wall time)")
     for n in args.sizes:

@@ -31,7 +31,7 @@ def air_state(p_W, rpy=None, v_W=None, w_B=None) -> TeamState:
 def make_env(state: TeamState, *, dt: float = 0.002, control_dt: float = 0.01,
              effects: tuple[str, ...] = (), linear: bool = True, controller=None,
              reference=None, wind=None, air_density: float = 1.293, duration: float = 100.0,
-             rotor_rpm: float | str = 0.0, model_path=None):
+             rotor_rpm: float | str = 0.0, model_path=None, fused: bool = True):
     """A composer Environment flying ``state`` with rotor-speed actions or a controller.
 
     ``controller`` is None (rotor speed actions) or a function of the vehicle parameters
@@ -49,7 +49,7 @@ def make_env(state: TeamState, *, dt: float = 0.002, control_dt: float = 0.01,
                       controller=None if controller is None else controller(params),
                       aero=sim.aero_parts(params, ph), wind=wind or StillAir())
     task = TeamTask(arena, parts, Episode(state, initial_rotor_rpm=rotor_rpm),
-                    control_timestep_s=control_dt)
+                    control_timestep_s=control_dt, fused=fused)
     env = composer.Environment(task, time_limit=duration, random_state=0,
                                raise_exception_on_physics_error=True)
     env.reset()

@@ -22,8 +22,9 @@ from dm_control.composer.observation import observable
 from mjquad.control.base import Controller
 from mjquad.io.log import TrajectoryLog
 from mjquad.parts import Episode, TeamParts
+from mjquad.physics import kernels
 from mjquad.physics import thrust as thrust_poly
-from mjquad.physics.aero import AeroInput
+from mjquad.physics.aero import AeroInput, BodyDrag
 from mjquad.physics.arena import TeamArena
 from mjquad.physics.mixer import Mixer
 from mjquad.physics.rotations import quat_to_rotmat
@@ -53,6 +54,10 @@ class TeamTask(composer.Task):
         guidance_timestep_s: Period of the reference source (radio, formation, avoidance), an
             integer multiple of the control period; None for every control step. Between
             updates each drone's reference moves on at its reference velocity.
+        fused: Run each physics step's rotor forces and motor lag in the compiled kernel of
+            :mod:`mjquad.physics.kernels` when the aerodynamic components are the standard
+            ones (else, or with False, the numpy reference path of
+            :meth:`apply_rotor_forces`; both give the same numbers to 1e-12).
 
     Raises:
         ValueError: if the control period is not a multiple of the physics step, or the
@@ -63,7 +68,7 @@ class TeamTask(composer.Task):
                  control_timestep_s: float, crash_speed_mps: float = 2.0,
                  end_on_crash: bool = True,
                  log_factory: Callable[[int], TrajectoryLog] = TrajectoryLog,
-                 guidance_timestep_s: float | None = None) -> None:
+                 guidance_timestep_s: float | None = None, fused: bool = True) -> None:
         self._arena = arena
         self.set_timesteps(control_timestep=control_timestep_s,
                            physics_timestep=arena.mjcf_model.option.timestep)
@@ -83,6 +88,7 @@ class TeamTask(composer.Task):
                              f"timestep {control_timestep_s}, got {guidance_timestep_s!r}")
         #: Control steps per guidance update.
         self.guidance_every = int(round(ratio))
+        self.fused = fused
         self.mixer = Mixer(self.params)
         self.crashed: set[int] = set()
         self.sensed: list[tuple[float, np.ndarray]] = []
@@ -168,6 +174,11 @@ class TeamTask(composer.Task):
         self._guide_t = 0.0
         self._steps = 0
         self._pending_hits: list[np.ndarray] | None = None
+        self._kernel = (kernels.plan(self.params, parts.aero, self.force_dir_B, self.linear,
+                                     physics.model.opt.timestep) if self.fused else None)
+        self._drag_comp = next((c for c in parts.aero if isinstance(c, BodyDrag)), None)
+        self._drag_out = np.zeros((n, 3))
+        self._still_air = np.zeros((n, 3))
         self._wrench_B = np.zeros((n, 3, 2))
         self.thrust_n = np.zeros((n, 4))
 
@@ -211,8 +222,24 @@ class TeamTask(composer.Task):
         self.rotors.command(cmd)
 
     def before_substep(self, physics, action, random_state) -> None:
-        self.apply_rotor_forces(physics)
-        self.rotors.advance()
+        if self._kernel is None:
+            self.apply_rotor_forces(physics)
+            self.rotors.advance()
+            return
+        k, view, data, rotors = self._kernel, self.view, physics.data, self.rotors
+        wind = (np.ascontiguousarray(self.parts.wind(float(data.time),
+                                                     data.qpos[view.qpos_idx[:, :3]]), float)
+                if self._drag_comp is not None else self._still_air)
+        thrust = np.empty((self.n, 4))
+        rotors.thrust_saturations += kernels.substep(
+            data.xmat, data.qvel, data.site_xpos, data.ctrl, data.xfrc_applied, view.body_ids,
+            view.qvel_idx, view.rotor_site_ids, view.thrust_ids, view.drag_ids,
+            rotors.speed_rpm, rotors.cmd_rpm, wind, k.poly, k.thrust_max_n, k.drag_ratio_m,
+            k.force_dir_B, k.ground_k, k.ground_z_min_m, k.drag_coef, k.axis_spin, k.inv_tau,
+            k.alpha, thrust, self._drag_out)
+        self.thrust_n = thrust
+        if self._drag_comp is not None:
+            self._drag_comp.last_force_B = self._drag_out.copy()
 
     def after_step(self, physics, random_state) -> None:
         parts = self.parts
