@@ -153,7 +153,8 @@ def run_one(n: int, args) -> dict:
     phases = {k: timers.s[k] for k in PHASES[:-1]}
     phases["physics"] = result.sim_time_s / bare  # bare mj_step's time for the same steps
     phases["other"] = wall - sum(phases.values())
-    return {"n": n, "status": result.status, "build_s": build_s, "rtf": result.sim_time_s / wall,
+    return {"n": n, "status": result.status, "build_s": build_s,
+            "kernel_s": task.kernel_load_s, "rtf": result.sim_time_s / wall,
             "bare": bare, "phases": phases, "wall": wall, "rec_s": rec_s,
             "steps": result.physics_steps}
 
@@ -182,6 +183,9 @@ def main() -> None:
               f"{r['bare'] / r['rtf']:>6.1f}  {share}   [{r['status']}]")
         per_step_us = 1e6 * r["wall"] / (r["steps"] * args.dt / args.control_dt)
         line = f"     {per_step_us:.0f} us per control step"
+        if r["kernel_s"] and not args.reference:
+            line += (f"; build includes {r['kernel_s']:.2f} s to compile or load the fused "
+                     "kernel (first process on a machine: compile; later: numba's cache)")
         if r["rec_s"] is not None:
             line += (f"; writing the recording {r['rec_s']:.2f} s "
                      f"(+{100 * r['rec_s'] / r['wall']:.0f} % of the loop)")

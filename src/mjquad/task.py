@@ -89,6 +89,8 @@ class TeamTask(composer.Task):
         #: Control steps per guidance update.
         self.guidance_every = int(round(ratio))
         self.fused = fused
+        #: Seconds spent compiling or loading the fused kernel at construction (0 if loaded).
+        self.kernel_load_s = kernels.warm_up() if fused else 0.0
         self.mixer = Mixer(self.params)
         self.crashed: set[int] = set()
         self.sensed: list[tuple[float, np.ndarray]] = []

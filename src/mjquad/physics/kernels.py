@@ -162,3 +162,21 @@ def substep(xmat, qvel, site_xpos, ctrl, xfrc, body_ids, qvel_idx, site_ids, thr
         for k in range(4):
             speed[i, k] = (speed[i, k] - cmd[i, k]) * alpha + cmd[i, k]
     return clipped
+
+
+def warm_up() -> float:
+    """Compiles the kernel, or loads it from numba's cache, with a one-drone call on dummy
+    arrays; returns the seconds it took (0 when already loaded in this process). The builder
+    calls it, so that the stepping loop never pays the compile."""
+    if substep.signatures:
+        return 0.0
+    import time
+
+    t0 = time.perf_counter()
+    z = np.zeros
+    substep(z((1, 9)), z(6), z((4, 3)), z(8), z((1, 6)), z(1, np.int64),
+            np.arange(6, dtype=np.int64)[None], np.arange(4, dtype=np.int64)[None],
+            np.arange(4, dtype=np.int64)[None], np.arange(4, 8, dtype=np.int64)[None],
+            z((1, 4)), z((1, 4)), z((1, 3)), z(4), 1.0, 0.0, z((4, 3)), 0.0, 0.0, z(3),
+            z((4, 3)), 1.0, 1.0, z((1, 4)), z((1, 3)))
+    return time.perf_counter() - t0
