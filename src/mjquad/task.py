@@ -311,6 +311,8 @@ class TeamTask(composer.Task):
     @staticmethod
     def _check_finite(t: float, state: TeamState) -> None:
         """Raises :class:`DivergenceError` naming the drones whose state is not finite."""
+        if np.isfinite(state.p_W.sum() + state.q_WB.sum() + state.v_W.sum() + state.w_B.sum()):
+            return  # the common case: one finite sum (any NaN or inf makes the sum non-finite)
         bad = ~np.all(np.isfinite(np.concatenate(
             [state.p_W, state.q_WB, state.v_W, state.w_B], axis=1)), axis=1)
         if bad.any():
