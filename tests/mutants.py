@@ -1,0 +1,200 @@
+"""Mutation check: would the tests notice a plausible mistake in the physics or control code?
+
+Each mutant is one small edit (a sign, a frame, an index, a constant) to one source file. For
+each, this copies the project to a temporary folder, applies the edit there (the working tree
+is never touched), runs the fast tests (``-m "not slow"``, stopping at the first failure) and
+reports whether they caught it. A mutant that survives names a gap in the tests.
+
+Run on demand (not part of CI's default set; it takes about a minute per mutant):
+
+    python tests/mutants.py                  # every mutant
+    python tests/mutants.py --list           # names only
+    python tests/mutants.py --only pid_coupling_sign yaw_in_thrust_inversion
+    python tests/mutants.py --slow           # also run the flight tests for each mutant
+    python tests/mutants.py --rev HEAD       # mutate the last commit, not the working tree
+
+Exit status 0 when every mutant was killed, 1 when some survived, 2 when a mutant's edit no
+longer applies (the code it targets changed: update the list).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+COPY = ("src", "tests", "models", "scenarios", "gains", "data", "pyproject.toml")
+
+
+@dataclass(frozen=True)
+class Mutant:
+    """One edit: ``old`` (which must occur exactly once in ``path``) becomes ``new``."""
+
+    name: str
+    path: str
+    old: str
+    new: str
+    why: str
+
+
+MUTANTS = (
+    Mutant("pid_coupling_sign", "src/mjquad/control/pid.py",
+           "self.c_coupling = -scale * self.a / self.b",
+           "self.c_coupling = scale * self.a / self.b",
+           "sign of the FL-PD feedback-linearisation coupling term"),
+    Mutant("backstepping_body_gyro_sign", "src/mjquad/control/backstepping.py",
+           "f = self.a * xd[:, [1, 0, 0]] * xd[:, [2, 2, 1]]",
+           "f = -self.a * xd[:, [1, 0, 0]] * xd[:, [2, 2, 1]]",
+           "sign of backstepping's body-gyro coupling"),
+    Mutant("backstepping_rotor_gyro_sign", "src/mjquad/control/backstepping.py",
+           "f[:, 0] -= H * xd[:, 1] / self.inertia[0]",
+           "f[:, 0] += H * xd[:, 1] / self.inertia[0]",
+           "sign of backstepping's rotor-gyro compensation"),
+    Mutant("yaw_in_thrust_inversion", "src/mjquad/control/base.py",
+           "s, c = np.sin(yaw_rad), np.cos(yaw_rad)",
+           "s, c = np.sin(0 * yaw_rad), np.cos(0 * yaw_rad)",
+           "yaw replaced by 0 in the thrust-direction inversion"),
+    Mutant("drag_frame_transposed", "src/mjquad/physics/aero.py",
+           "v_B = np.matmul(v_rel_W[:, None, :], R_WB)[:, 0]  # R^T v",
+           "v_B = np.matmul(R_WB, v_rel_W[:, :, None])[:, :, 0]",
+           "R instead of R^T in the body-drag frame change"),
+    Mutant("aero_torque_left_in_body_frame", "src/mjquad/task.py",
+           "data.xfrc_applied[view.body_ids] = np.matmul(R, wrench_B).transpose(0, 2, 1)",
+           "wrench_B[:, :, 1] = np.einsum('nji,nj->ni', R, wrench_B[:, :, 1])\n"
+           "        data.xfrc_applied[view.body_ids] = np.matmul(R, wrench_B).transpose(0, 2, 1)",
+           "the aerodynamic torque not rotated from body to world (reference path)"),
+    Mutant("kernel_torque_left_in_body_frame", "src/mjquad/physics/kernels.py",
+           "xfrc[b, 3 + r] = tw", "xfrc[b, 3 + r] = tau[r]",
+           "the aerodynamic torque not rotated from body to world (fused kernel)"),
+    Mutant("kernel_drag_frame_transposed", "src/mjquad/physics/kernels.py",
+           "* R[r, j]\n", "* R[j, r]\n",
+           "R instead of R^T in the fused kernel's body-drag frame change"),
+    Mutant("spin_directions", "src/mjquad/physics/vehicle.py",
+           "spin = [-np.sign(float(a.gear[5]))", "spin = [np.sign(float(a.gear[5]))",
+           "rotor spin directions reversed"),
+    Mutant("mixer_yaw_row_sign", "src/mjquad/physics/mixer.py",
+           "- params.drag_ratio_m * params.spin[:, None] * a",
+           "+ params.drag_ratio_m * params.spin[:, None] * a",
+           "sign of the mixer's yaw row"),
+    Mutant("mixer_roll_pitch_swapped", "src/mjquad/physics/mixer.py",
+           "self.matrix = np.vstack([a[:, 2], moments.T])",
+           "self.matrix = np.vstack([a[:, 2], moments.T[[1, 0, 2]]])",
+           "the mixer's roll and pitch rows swapped"),
+    Mutant("gyroscopic_term_sign", "src/mjquad/physics/aero.py",
+           'tau_B -= np.einsum("ijk,nj,nk->ni", _LEVI_CIVITA, inp.w_B, h)',
+           'tau_B += np.einsum("ijk,nj,nk->ni", _LEVI_CIVITA, inp.w_B, h)',
+           "sign of the rotors' gyroscopic torque (reference path)"),
+    Mutant("kernel_gyroscopic_term_sign", "src/mjquad/physics/kernels.py",
+           "tau[0] -= wy * h[2] - wz * h[1]", "tau[0] += wy * h[2] - wz * h[1]",
+           "sign of the rotors' gyroscopic torque, roll axis (fused kernel)"),
+    Mutant("motor_lag_euler", "src/mjquad/physics/rotor.py",
+           "self.alpha = float(np.exp(-physics_timestep_s / params.motor_time_constant_s))",
+           "self.alpha = float(1.0 - physics_timestep_s / params.motor_time_constant_s)",
+           "explicit Euler instead of the exact motor-lag discretisation (reference path)"),
+    Mutant("kernel_motor_lag_euler", "src/mjquad/physics/kernels.py",
+           "alpha=float(np.exp(-physics_timestep_s / params.motor_time_constant_s)),",
+           "alpha=float(1.0 - physics_timestep_s / params.motor_time_constant_s),",
+           "explicit Euler instead of the exact motor-lag discretisation (fused kernel)"),
+    Mutant("ground_effect_formula", "src/mjquad/physics/aero.py",
+           "self._k = (params.rotor_radius_m / 4.0) ** 2",
+           "self._k = (params.rotor_radius_m / 2.0) ** 2",
+           "ground effect with R/2 instead of R/4 (reference path)"),
+    Mutant("kernel_ground_effect_formula", "src/mjquad/physics/kernels.py",
+           "t *= 1.0 / (1.0 - ground_k / (z * z))", "t *= 1.0 / (1.0 - ground_k / z)",
+           "ground effect with z instead of z^2 (fused kernel)"),
+    Mutant("euler_rate_map", "src/mjquad/physics/rotations.py",
+           "out[:, 1] = q * cphi - r * sphi", "out[:, 1] = q * cphi + r * sphi",
+           "a sign in the body-rate to Euler-rate map"),
+)
+
+
+def _copy_project(dest: Path, rev: str | None) -> None:
+    if rev is not None:  # a committed tree, untouched by work in progress
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True,
+                                 capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+        return
+    for name in COPY:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns(
+                "__pycache__", "*.pyc", ".pytest_cache", "golden"))
+        else:
+            shutil.copy2(src, dest / name)
+    (dest / "tests" / "golden").mkdir(exist_ok=True)
+    for f in (ROOT / "tests" / "golden").glob("*"):
+        shutil.copy2(f, dest / "tests" / "golden" / f.name)
+
+
+def run(mutant: Mutant, *, slow: bool, rev: str | None = None) -> tuple[str, float, str]:
+    """(``killed`` | ``survived`` | ``stale``, seconds, the first failing test or a reason)."""
+    with tempfile.TemporaryDirectory(prefix=f"mutant-{mutant.name}-") as tmp:
+        dest = Path(tmp)
+        _copy_project(dest, rev)
+        target = dest / mutant.path
+        text = target.read_text()
+        if text.count(mutant.old) != 1:
+            return "stale", 0.0, f"{mutant.path}: expected 1 match, found {text.count(mutant.old)}"
+        target.write_text(text.replace(mutant.old, mutant.new))
+        env = dict(os.environ, PYTHONPATH=f"{dest / 'src'}{os.pathsep}{dest}",
+                   MUJOCO_GL="disable", NUMBA_CACHE_DIR=str(dest / ".numba"))
+        cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+               "--no-header", "-rf", "tests"]
+        if not slow:
+            cmd += ["-m", "not slow"]
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, cwd=dest, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        failed = [line for line in r.stdout.splitlines() if line.startswith("FAILED")]
+        if r.returncode == 0:
+            return "survived", wall, ""
+        return "killed", wall, failed[0][7:] if failed else f"pytest exit {r.returncode}"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", nargs="+", help="mutant names")
+    ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    ap.add_argument("--slow", action="store_true", help="run the flight tests too")
+    ap.add_argument("--rev", help="mutate this commit (e.g. HEAD) instead of the working tree")
+    args = ap.parse_args()
+    chosen = [m for m in MUTANTS if not args.only or m.name in args.only]
+    if args.only and len(chosen) != len(set(args.only)):
+        unknown = set(args.only) - {m.name for m in MUTANTS}
+        print(f"unknown mutant(s): {', '.join(sorted(unknown))}", file=sys.stderr)
+        return 2
+    if args.list:
+        for m in chosen:
+            print(f"{m.name:<36} {m.path:<36} {m.why}")
+        return 0
+    status, wall, detail = run(Mutant("baseline", "pyproject.toml", "[project]", "[project]",
+                                      "no edit"), slow=args.slow, rev=args.rev)
+    if status != "survived":
+        print(f"the unmutated project fails its own tests ({detail}); fix that first",
+              file=sys.stderr)
+        return 2
+    print(f"baseline  unmutated project passes ({wall:.1f} s)", flush=True)
+    survivors, stale = [], []
+    for m in chosen:
+        status, wall, detail = run(m, slow=args.slow, rev=args.rev)
+        print(f"{status:<9} {m.name:<36} {wall:6.1f} s  {detail}", flush=True)
+        if status == "survived":
+            survivors.append(m)
+        elif status == "stale":
+            stale.append(m)
+    print(f"{len(chosen) - len(survivors) - len(stale)} killed, {len(survivors)} survived, "
+          f"{len(stale)} stale")
+    for m in survivors:
+        print(f"  survivor: {m.name} ({m.path}): {m.why}")
+    return 2 if stale else (1 if survivors else 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
