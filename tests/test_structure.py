@@ -23,6 +23,7 @@ ALLOWED = {
     "sim": {"physics", "control", "team", "io", "parts", "task"},
     "tuning": {"physics", "control", "team", "io", "parts", "task", "sim"},
     "cli": {"physics", "control", "team", "io", "parts", "task", "sim", "tuning"},
+    "envs": {"physics", "control", "team", "io", "parts", "task", "sim"},
     "__main__": {"cli"},
 }
 
