@@ -13,8 +13,9 @@ Run on demand (not part of CI's default set; it takes about a minute per mutant)
     python tests/mutants.py --slow           # also run the flight tests for each mutant
     python tests/mutants.py --rev HEAD       # mutate the last commit, not the working tree
 
-Exit status 0 when every mutant was killed, 1 when some survived, 2 when a mutant's edit no
-longer applies (the code it targets changed: update the list).
+Exit status 0 when every mutant was killed by a failing test, 1 when some survived, 2 when a
+mutant's edit no longer applies (the code it targets changed: update the list) or the tests
+did not run (a collection error or crash is not a kill).
 """
 
 from __future__ import annotations
@@ -146,16 +147,21 @@ def run(mutant: Mutant, *, slow: bool, rev: str | None = None) -> tuple[str, flo
         env = dict(os.environ, PYTHONPATH=f"{dest / 'src'}{os.pathsep}{dest}",
                    MUJOCO_GL="disable", NUMBA_CACHE_DIR=str(dest / ".numba"))
         cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
-               "--no-header", "-rf", "tests"]
+               "--no-header", "-rfE", "tests"]
         if not slow:
             cmd += ["-m", "not slow"]
         t0 = time.perf_counter()
         r = subprocess.run(cmd, cwd=dest, env=env, capture_output=True, text=True)
         wall = time.perf_counter() - t0
-        failed = [line for line in r.stdout.splitlines() if line.startswith("FAILED")]
+        failed = [line for line in r.stdout.splitlines()
+                  if line.startswith(("FAILED", "ERROR"))]
         if r.returncode == 0:
             return "survived", wall, ""
-        return "killed", wall, failed[0][7:] if failed else f"pytest exit {r.returncode}"
+        if r.returncode == 1 and failed and failed[0].startswith("FAILED"):
+            return "killed", wall, failed[0][7:]
+        # Not a test failure (collection error, crash): say what happened.
+        tail = " | ".join((r.stdout + r.stderr).strip().splitlines()[-3:])
+        return "error", wall, f"pytest exit {r.returncode}: {tail[:300]}"
 
 
 def main() -> int:
@@ -187,10 +193,10 @@ def main() -> int:
         print(f"{status:<9} {m.name:<36} {wall:6.1f} s  {detail}", flush=True)
         if status == "survived":
             survivors.append(m)
-        elif status == "stale":
+        elif status in ("stale", "error"):
             stale.append(m)
     print(f"{len(chosen) - len(survivors) - len(stale)} killed, {len(survivors)} survived, "
-          f"{len(stale)} stale")
+          f"{len(stale)} stale or in error")
     for m in survivors:
         print(f"  survivor: {m.name} ({m.path}): {m.why}")
     return 2 if stale else (1 if survivors else 0)
