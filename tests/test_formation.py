@@ -115,12 +115,17 @@ def test_reconfiguration_is_collision_free_and_settles():
     assert_each_transition_settles(r)
 
 
+def _transition_end(event) -> float:
+    """When the transition a ``slots`` event announces ends, s."""
+    return float(event.message.split("until ")[1].split(" s")[0])
+
+
 def assert_each_transition_settles(r, within_s=5.0, tol_m=0.1):
     """After each slot transition ends, the slots are held within ``tol_m`` ``within_s`` later."""
     slots = [e for e in r.events if e.kind == "slots"]
     assert slots
     for k, e in enumerate(slots):
-        end = float(e.message.split("until ")[1].split(" s")[0])
+        end = _transition_end(e)
         nxt = slots[k + 1].t_s if k + 1 < len(slots) else r.trajectory.t_s[-1]
         if end + within_s + 2.0 <= nxt:
             assert _formation_error(r, end + within_s, end + within_s + 2.0) < tol_m, e
@@ -150,7 +155,10 @@ def test_leader_failure_hands_over_and_the_mission_completes(failure_run):
     assert change[0].drone not in (0, 3)
     assert r.status == "completed" and r.metrics["team"]["mission_complete"]
     assert r.metrics["team"]["min_separation_m"] >= 2.0
-    assert _formation_error(r, 65.0, 90.0) < 0.1
+    # The three members' transition (its length set by the slots' 0.25 m/s^2 acceleration
+    # budget) ends, and from 5 s later to the end of the path the slots are held.
+    end = _transition_end(next(e for e in r.events if e.kind == "slots" and e.t_s > 45.0))
+    assert end < 80.0 and _formation_error(r, end + 5.0, 90.0) < 0.1
     failed = {d["id"] for d in r.metrics["drones"] if d["failed"]}
     assert failed == {0, 3}
 

@@ -16,7 +16,7 @@ HERE = Path(__file__).parent
 
 def golden_runs() -> list[tuple[str, str]]:
     """(scenario, controller) pairs of the golden set."""
-    from mjquad.io.resources import scenario_dir
+    from mjquad.resources import scenario_dir
 
     names = sorted(p.stem for p in scenario_dir().glob("*.toml"))
     return [(n, c) for n in names for c in ("pid", "backstepping")]

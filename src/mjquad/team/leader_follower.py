@@ -1,21 +1,30 @@
 """Decentralised leader–follower references with Reynolds' rules, reconfiguration and failures.
 
-Each control step:
-  1. every running member broadcasts its state over the :class:`~mjquad.team.comms.Link` (the
-     leader's message also carries the slot table and the formation heading);
-  2. each member decides who leads from what it heard: the first member alive in its view in
-     the succession order (the scenario's leader, then the others by index);
+Each guidance step:
+  1. every running member broadcasts its state over the :class:`~mjquad.team.comms.Link`; the
+     leader's message also carries the slot table, the formation heading, its turn rate and
+     angular acceleration, and its own reference (position, velocity, acceleration);
+  2. each member decides who leads from what it heard (the succession rule, :meth:`_leaders`);
   3. a member that leads flies the mission and, when its view of the team changes or a
-     reconfiguration is due, re-assigns the slots (minimum total squared travel) with a
-     synchronised minimum-jerk transition from the current offsets to the new ones;
-  4. a follower aims at its slot around the leader's last broadcast state (extrapolated over
-     the message age), adds Reynolds separation from the neighbours it hears, and moves its
-     reference towards that aim at no more than ``max_speed_mps`` (velocity matching is the
-     leader's velocity as feed-forward; cohesion is the pull towards the slot).
-The true states are used only for the metrics (ideal slots), never for the decisions.
+     reconfiguration is due, plans a transition (:func:`~mjquad.team.formation.plan_transition`)
+     that keeps every two slots at least the guard distance apart (the smallest spacing the
+     scenario loader accepts), but not while a transition is in progress: a new plan starts
+     at rest, so it waits for that one to end; a member that takes the lead carries on with
+     the table the team is flying;
+  4. a follower aims at its slot around the leader's last broadcast reference (extrapolated
+     over the message age), with the slot's velocity and acceleration (its transition and the
+     turning of the formation frame) as feed-forward, adds Reynolds separation from the
+     neighbours it hears inside the guard distance, and moves its reference towards the aim
+     at no more than ``max_speed_mps``.
+Slots accelerate at no more than :data:`SLOT_ACCEL_MPS2`, in transitions and as the frame
+turns, so the drones track them to within the tracking allowance of
+:func:`~mjquad.team.formation.min_spacing_m`. The true states are used only for the metrics
+(ideal slots), never for the decisions.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -25,9 +34,17 @@ from mjquad.team.avoidance import AvoidanceConfig, Guide
 from mjquad.team.comms import Link, LinkConfig
 from mjquad.team.mission import Mission
 from mjquad.team.reference import ReferenceSource
-from mjquad.team.slots import Broadcast, LeaderMsg, Plan, SlotTable
+from mjquad.team.slots import Broadcast, LeaderMsg, Plan, SlotTable, succession
 
 FALLBACK_SHAPE = "wedge"
+#: Peak acceleration of a slot, in a transition and as the formation frame turns, m/s^2. It
+#: is fed forward, but the drones still lag an accelerating slot, the more the faster it
+#: accelerates; at this value two neighbours' lags differ by < 0.3 m (see README).
+SLOT_ACCEL_MPS2 = 0.25
+#: Reynolds separation gain, 1/s of push per metre inside its reach. It acts through the
+#: drones' tracking lag: 1.25 1/s (the old law) made a 3 m line oscillate apart; 0.3 was stable
+#: with two neighbours inside, this leaves room for a grid's four.
+SEPARATION_GAIN_PER_S = 0.15
 
 
 class LeaderFollower(ReferenceSource):
@@ -41,6 +58,8 @@ class LeaderFollower(ReferenceSource):
                  control_dt_s: float, avoidance: AvoidanceConfig | None = None) -> None:
         self.route = mission
         self.mission = Guide(mission, avoidance or AvoidanceConfig())
+        if avoidance is not None:
+            plan = dataclasses.replace(plan, hull_radius_m=avoidance.hull_radius_m)
         self.plan = plan
         self.n = n
         self.leader0 = leader
@@ -48,7 +67,13 @@ class LeaderFollower(ReferenceSource):
         self.dt = control_dt_s
         self.order = np.array([leader] + [i for i in range(n) if i != leader])
         self.k_pull = 1.0  # 1/s, the carrot's pull towards its aim
-        self.k_sep = 1.0   # fraction of max speed at full overlap
+        # No two slots come closer than the guard distance (the loader's smallest spacing), and
+        # the Reynolds separation acts only inside it: never against the formation itself.
+        self.guard_m = min(plan.spacing_m, fm.min_spacing_m(plan.floor_m, link.latency_s,
+                                                            mission.speed))
+        self.r_sep = min(self.plan.separation_m, self.guard_m)
+        self.k_sep = SEPARATION_GAIN_PER_S
+        self.a_slot = SLOT_ACCEL_MPS2
 
     # ------------------------------------------------------------------------------ set-up
 
@@ -63,11 +88,14 @@ class LeaderFollower(ReferenceSource):
         self._events: list[Event] = []
         self.schedule = list(self.plan.schedule)
         self.shape = self.plan.shape
+        self.course = self._first_course()
         self.heading = self._course(0.0, None)
-        self.turn_rate = 0.0
+        self.turn_rate = self.turn_accel = 0.0
+        self.lost_noted: set[int] = set()
         self.tables: dict[int, SlotTable] = {}
         self.believed_leader = np.full(self.n, self.leader0)
         self.last_table: list[SlotTable | None] = [None] * self.n
+        self.last_msg: list[LeaderMsg | None] = [None] * self.n
         self.v_last = np.zeros((self.n, 3))
         self.team_leader = self.leader0
         self.slot_W = state.p_W.copy()
@@ -104,28 +132,32 @@ class LeaderFollower(ReferenceSource):
         lead_ref = self.mission.leader(t)
         aim = self.carrot.copy()
         v_ff = np.zeros((self.n, 3))
+        a_ff = np.zeros((self.n, 3))
         for i in np.flatnonzero(active & (leaders == np.arange(self.n))):
-            L = int(leaders[i])
-            if L == i:
-                table = self._lead(t, i, alive[i], lead_ref.p_W[0], lead_ref.v_W[0])
-                aim[i] = lead_ref.p_W[0] + fm.rotate(table.offset_B(i, t)[None],
-                                                     self.heading)[0]
-                v_ff[i] = lead_ref.v_W[0] + fm.rotate(table.offset_rate_B(i, t)[None],
-                                                      self.heading)[0]
-                self.messages[i] = LeaderMsg(t, table, self.heading, aim[i].copy(),
-                                             v_ff[i].copy(), self.turn_rate)
-                continue
-        self._follow(t, leaders, active, aim, v_ff, lead_ref.p_W[0, 2])
+            table = self._lead(t, int(i), alive[i], lead_ref.p_W[0], lead_ref.v_W[0])
+            _, off, rate, acc = table.at(t, self.n)
+            aim[i], v_ff[i] = lead_ref.p_W[0], lead_ref.v_W[0]
+            if off[i].any() or rate[i].any() or acc[i].any():  # off the mission point
+                o, vel, accel = fm.frame_motion(off[i][None], rate[i][None], acc[i][None],
+                                                self.heading, self.turn_rate, self.turn_accel)
+                aim[i] += o[0]
+                v_ff[i] += vel[0]
+                a_ff[i] = accel[0]
+            self.messages[i] = LeaderMsg(t, table, self.heading, aim[i].copy(), v_ff[i].copy(),
+                                         self.turn_rate, a_ff[i].copy(), self.turn_accel)
+        self._follow(t, leaders, active, aim, v_ff, a_ff, lead_ref.p_W[0, 2])
         self.v_last = v_ff.copy()
         ref_v = self._move_carrots(aim, v_ff, alive, active)
+        a_ff[:, 2] = 0.0
+        a_ff[~active] = 0.0
         self._ideal_slots(t, state, active)
         yaw = np.full(self.n, lead_ref.yaw_rad[0])
-        return Reference(self.carrot.copy(), ref_v, np.zeros((self.n, 3)), yaw)
+        return Reference(self.carrot.copy(), ref_v, a_ff, yaw)
 
     def _follow(self, t: float, leaders: np.ndarray, active: np.ndarray, aim: np.ndarray,
-                v_ff: np.ndarray, altitude_m: float) -> None:
-        """Followers' aims and feed-forward velocities, vectorised over those that share a
-        leader and the same message from it (normally all of them)."""
+                v_ff: np.ndarray, a_ff: np.ndarray, altitude_m: float) -> None:
+        """Followers' aims and feed-forward velocities and accelerations, vectorised over
+        those that share a leader and the same message from it (normally all of them)."""
         ids = np.arange(self.n)
         follower = active & (leaders != ids)
         if not follower.any():
@@ -139,26 +171,26 @@ class LeaderFollower(ReferenceSource):
             if msg is None:  # no slot from this leader yet: keep going as before
                 v_ff[group] = self.v_last[group]
                 continue
-            has, old, new = msg.table.arrays(self.n)
-            s, s_dot = msg.table.blend(t)
+            has, off, rate, acc = msg.table.at(t, self.n)
             with_slot = group[has[group]]
             v_ff[group[~has[group]]] = self.v_last[group[~has[group]]]
             if with_slot.size == 0:
                 continue
             for i in with_slot:
-                self.last_table[i] = msg.table
-            off = (1.0 - s) * old[with_slot] + s * new[with_slot]
-            off_L = (1.0 - s) * old[L] + s * new[L]
-            rel_W = fm.rotate(off - off_L, msg.heading_rad)  # slot relative to the leader
-            r_L = msg.ref_p_W + msg.ref_v_W * (t - msg.t_s)
+                self.last_table[i], self.last_msg[i] = msg.table, msg
+            # The slot relative to the leader's, and how it moves: the transition blend and
+            # the turning of the formation frame (extrapolated over the message's age).
+            age = t - msg.t_s
+            rel_W, vel_W, acc_W = fm.frame_motion(
+                off[with_slot] - off[L], rate[with_slot] - rate[L], acc[with_slot] - acc[L],
+                msg.heading_rad + msg.turn_rate_radps * age, msg.turn_rate_radps,
+                msg.turn_accel_radps2)
+            r_L = msg.ref_p_W + msg.ref_v_W * age
             aim[with_slot] = r_L + rel_W
-            aim[with_slot, 2] = altitude_m + off[:, 2]
-            # Velocity matching: the leader's velocity, plus the slot's own motion (transition
-            # blend and the turning of the formation frame).
-            rel_rate = s_dot * ((new[with_slot] - old[with_slot]) - (new[L] - old[L]))
-            spin = np.column_stack([-rel_W[:, 1], rel_W[:, 0], np.zeros(len(with_slot))])
-            v_ff[with_slot] = (msg.ref_v_W + fm.rotate(rel_rate, msg.heading_rad)
-                               + msg.turn_rate_radps * spin)
+            aim[with_slot, 2] = altitude_m + off[with_slot, 2]
+            # Velocity matching: the leader's velocity, plus the slot's own motion.
+            v_ff[with_slot] = msg.ref_v_W + vel_W
+            a_ff[with_slot] = acc_W if msg.ref_a_W is None else msg.ref_a_W + acc_W
 
     def sense(self, hits: list[np.ndarray]) -> None:
         """This step's ray hits of each member (broadcast with its next message)."""
@@ -217,23 +249,39 @@ class LeaderFollower(ReferenceSource):
         me = int(me)
         members = (me, *(int(j) for j in self.order if heard[j] and j != me))
         old = self.tables.get(me)
+        inherited = self.last_table[me]
+        if inherited is not None and (old is None or inherited.t0_s > old.t0_s):
+            # Taking the lead: carry on with the table the team is flying, and turn the frame
+            # on from where the followers have been extrapolating it.
+            old = self.tables[me] = inherited
+            msg = self.last_msg[me]
+            self.heading = msg.heading_rad + msg.turn_rate_radps * (t - self.dt - msg.t_s)
+            self.turn_rate = msg.turn_rate_radps
+        # A transition in progress is flown to its end before anything else changes: a new
+        # plan starts at rest, so re-planning while the slots move would step their velocity.
+        moving = old is not None and t < old.t1_s - 1e-9
         reshape = None
-        while self.schedule and self.schedule[0][0] <= t + 1e-9:
+        while not moving and self.schedule and self.schedule[0][0] <= t + 1e-9:
             at, reshape = self.schedule.pop(0)
             self._events.append(Event(t, "reconfigure", None,
                                      f"reconfigure to '{reshape}' (scheduled at {at:g} s)"))
-        before = self.heading
+        before, rate_before = self.heading, self.turn_rate
         self.heading = self._course(t, self.heading, mission_v, old)
         self.turn_rate = (self.heading - before) / self.dt
-        if old is not None and reshape is None and old.members == members and old.leader == me:
+        self.turn_accel = (self.turn_rate - rate_before) / self.dt
+        lost = sorted(set(old.members) - set(members) - self.lost_noted) \
+            if old is not None and old.members != members else []
+        if lost:
+            self.lost_noted.update(lost)
+            after = f" once the transition ends at {old.t1_s:.1f} s" if moving else ""
+            self._events.append(Event(t, "member_lost", None,
+                                     f"drone {me} (leading) no longer hears {lost}; "
+                                     f"{len(members)} members reform{after}"))
+        if moving or (old is not None and reshape is None and old.members == members
+                      and old.leader == me):
             return old
         if reshape is not None:
             self.shape = reshape
-        if old is not None and set(old.members) - set(members):
-            lost = sorted(set(old.members) - set(members))
-            self._events.append(Event(t, "member_lost", None,
-                                     f"drone {me} (leading) no longer hears {lost}; "
-                                     f"{len(members)} members reform"))
         positions = self.link.p_W[me]
         self.tables[me] = self._assign(t, me, members, positions, mission_p, old, self.shape)
         return self.tables[me]
@@ -260,31 +308,26 @@ class LeaderFollower(ReferenceSource):
         heading = self.heading
         rel_B = fm.rotate(positions[list(members)] - mission_p, -heading)
         rel_B[:, 2] = 0.0  # altitude is held by the mission, not blended
-        cur_B = {}
+        # Start from where the members aim, not where they are: the table in force (its own
+        # or the last one it followed; offsets are about the mission point), so no aim jumps.
+        known = old if old is not None and old.leader == me else self.last_table[me]
+        start = rel_B.copy()
         for k, j in enumerate(members):
-            prev = None if old is None or old.leader != me else old.offset_B(j, t)
-            cur_B[j] = prev if prev is not None else rel_B[k]
-        followers = list(members[1:])
-        table = SlotTable(me, shape, members)
-        table.new_B[me] = np.zeros(3)
-        table.old_B[me] = cur_B[me]
-        if followers:
-            start = np.array([cur_B[j] for j in followers])
-            idx = fm.assign(start, new_slots_B[1:])
-            for j, k in zip(followers, idx, strict=True):
-                table.new_B[j] = new_slots_B[1 + k]
-                table.old_B[j] = cur_B[j]
-        travel = max(float(np.linalg.norm(table.new_B[j] - table.old_B[j])) for j in members)
-        # Minimum-jerk peak speed is 1.875 x the average: keep the slots' peak speed within
-        # 80 % of what the speed limit leaves beside the leader's own speed.
-        lead_speed = float(np.linalg.norm(self.mission.leader(t).v_W[0, :2]))
+            prev = None if known is None else known.offset_B(j, t)
+            if prev is not None:
+                start[k] = prev
+        plan = fm.plan_transition(start, new_slots_B, self.guard_m)
+        # Keep the slots' peak speed within 80 % of what the speed limit leaves beside the
+        # leader's own speed (the cruise speed at least: the leader may depart while the slots
+        # are still moving), and their peak acceleration within a_slot.
+        lead_speed = max(float(np.linalg.norm(self.mission.leader(t).v_W[0, :2])),
+                         self.route.speed if self.route.length_m > 0 else 0.0)
         peak = max(0.5, 0.8 * (self.plan.max_speed_mps - lead_speed))
-        duration = 0.0 if instant else max(1.0, 1.875 * travel / peak)
-        table.t0_s, table.t1_s = t, t + duration
+        spans = [0.0] * (len(plan.knots_B) - 1) if instant else \
+            fm.phase_spans_s(plan.knots_B, peak, self.a_slot)
+        table = SlotTable.from_plan(me, shape, members, plan, t, spans)
         if not instant:
-            self._events.append(Event(t, "slots", int(me),
-                                     f"'{shape}' with {m} members, transition "
-                                     f"{duration:.1f} s (until {t + duration:.1f} s)"))
+            self._events.append(Event(t, "slots", int(me), table.describe(plan)))
         return table
 
     def _course(self, t: float, previous: float | None, v: np.ndarray | None = None,
@@ -292,22 +335,22 @@ class LeaderFollower(ReferenceSource):
         """Formation heading: the mission's course, turning no faster than the slots can follow.
 
         The turn rate is the smaller of ``turn_rate_radps`` and the rate at which the outermost
-        slot, riding on the leader's speed, stays within 80 % of ``max_speed_mps``.
+        slot, riding on the leader's speed, stays within 80 % of ``max_speed_mps``; it ramps up
+        and down (:func:`~mjquad.team.formation.turn_toward`).
         """
         if v is None:
             v = self.mission.leader(t + self.dt).v_W[0]
         speed = float(np.hypot(v[0], v[1]))
-        if speed < 1e-6:
-            target = previous if previous is not None else self._first_course()
-        else:
-            target = float(np.arctan2(v[1], v[0]))
+        if speed >= 1e-6:  # standing, the frame finishes its turn to the last course
+            self.course = float(np.arctan2(v[1], v[0]))
+        target = self.course
         if previous is None:
             return target
         reach = 1.0 if table is None else max(1.0, table.reach(self.n))
         spare = max(0.0, 0.8 * self.plan.max_speed_mps - speed)
-        limit = min(self.plan.turn_rate_radps, spare / reach) * self.dt
-        step = (target - previous + np.pi) % (2 * np.pi) - np.pi
-        return previous + float(np.clip(step, -limit, limit))
+        limit = min(self.plan.turn_rate_radps, spare / reach)  # outermost slot within a_slot:
+        return fm.turn_toward(previous, target, self.turn_rate, limit, self.a_slot / reach,
+                              self.dt)
 
     def _first_course(self) -> float:
         if len(self.route.seg_dir):
@@ -320,19 +363,7 @@ class LeaderFollower(ReferenceSource):
     def _move_carrots(self, aim: np.ndarray, v_ff: np.ndarray, alive: np.ndarray,
                       active: np.ndarray) -> np.ndarray:
         """Rate-limited references with Reynolds separation; returns their velocities."""
-        heard_p = self.link.p_W  # (N, N, 3): row i's view of everyone
-        own = heard_p[np.arange(self.n), np.arange(self.n)]
-        d_vec = own[:, None, :] - heard_p
-        d2 = np.einsum("ijk,ijk->ij", d_vec, d_vec)
-        r = self.plan.separation_m
-        close = alive & (d2 < r * r) & (d2 > 1e-18)
-        v_sep = np.zeros((self.n, 3))
-        if close.any():
-            i, j = np.nonzero(close)
-            d = np.sqrt(d2[i, j])
-            push = ((r - d) / (r * d))[:, None] * d_vec[i, j]
-            np.add.at(v_sep, i, self.k_sep * self.plan.max_speed_mps * push)
-            v_sep[:, 2] = 0.0
+        v_sep = fm.separation_push(self.link.p_W, alive, self.r_sep, self.k_sep)
         v_cmd = v_ff + self.k_pull * (aim - self.carrot) + v_sep
         v_cmd[:, 2] = 0.0
         speed = np.linalg.norm(v_cmd[:, :2], axis=1)
@@ -344,28 +375,8 @@ class LeaderFollower(ReferenceSource):
         return v_cmd
 
     def _leaders(self, alive: np.ndarray, active: np.ndarray) -> np.ndarray:
-        """Who each member follows, from its own view only (the succession rule).
-
-        A member keeps its leader while it hears it. Once the leader is lost it follows the
-        member whose slot in the last slot table it received lies nearest the leader's slot
-        (ties to the lower index), so the new leader has the shortest way into slot 0 and the
-        transitions stay short and non-crossing; with no table, the lowest index it hears.
-        """
-        out = self.believed_leader.copy()
-        lost = active & ~alive[np.arange(self.n), out]
-        for i in np.flatnonzero(lost):
-            L = int(out[i])
-            table = self.last_table[i]
-            candidates = [j for j in range(self.n) if alive[i, j] and j != L]
-            if table is not None:
-                slotted = [j for j in candidates if j in table.new_B]
-                if slotted:
-                    candidates = slotted
-                    dist = [round(float(np.linalg.norm(table.new_B[j][:2])), 6) for j in slotted]
-                    out[i] = slotted[int(np.lexsort((slotted, dist))[0])]
-                    continue
-            out[i] = min(candidates) if candidates else i
-        return out
+        """Who each member follows, from its own view only (:func:`succession`)."""
+        return succession(self.believed_leader, alive, active, self.last_table)
 
     def _note_leader_changes(self, t: float, leaders: np.ndarray, active: np.ndarray) -> None:
         running = np.flatnonzero(active)
@@ -385,9 +396,7 @@ class LeaderFollower(ReferenceSource):
         self.slot_W = state.p_W.copy()
         if msg is None:
             return
-        has, old, new = msg.table.arrays(self.n)
-        s, _ = msg.table.blend(t)
-        off = (1.0 - s) * old + s * new
+        has, off, _, _ = msg.table.at(t, self.n)
         mates = np.flatnonzero(has & active & (np.arange(self.n) != L))
         self.slot_W[mates] = state.p_W[L] + fm.rotate(off[mates] - off[L], msg.heading_rad)
         self.slot_W[mates, 2] = self.mission.leader(t).p_W[0, 2] + off[mates, 2]

@@ -5,6 +5,7 @@ Offsets are in the formation (leader) frame: x forward along the course, y left,
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -23,8 +24,14 @@ class Plan:
         custom_m: Offsets for ``custom``, (N, 3) m, or None.
         schedule: (at_s, shape) reconfigurations, in time order.
         max_speed_mps: Limit on each reference's horizontal speed.
-        separation_m: Radius inside which neighbours repel each other.
+        separation_m: Reach of the Reynolds separation, m; it acts only inside the smaller
+            of this and the distance two references are kept apart (the guard distance of
+            :class:`~mjquad.team.leader_follower.LeaderFollower`), so it never pushes
+            against the slots themselves.
         turn_rate_radps: Limit on how fast the formation frame turns at path corners.
+        min_separation_m: Distance between two drones that counts as a loss of separation,
+            m; None: half of ``separation_m`` (how :mod:`mjquad.sim` sets the two).
+        hull_radius_m: Horizontal radius of a drone's collision hull, m.
     """
 
     shape: str
@@ -34,70 +41,149 @@ class Plan:
     max_speed_mps: float = 5.0
     separation_m: float = 4.0
     turn_rate_radps: float = 0.3
+    min_separation_m: float | None = None
+    hull_radius_m: float = 0.38
+
+    @property
+    def floor_m(self) -> float:
+        """Closest two drones' centres may come: the separation limit or two hull radii, m."""
+        limit = self.separation_m / 2 if self.min_separation_m is None else self.min_separation_m
+        return max(limit, 2.0 * self.hull_radius_m)
 
 
 @dataclass
 class SlotTable:
-    """Who sits where, and the transition in progress (not changed once published)."""
+    """Who sits where, and the transition in progress (not changed once published).
+
+    A transition is a sequence of synchronised minimum-jerk phases through knots: one phase
+    (start -> slots), or three when the formation expands to get past a close approach
+    (start -> expanded start -> expanded slots -> slots, see
+    :func:`mjquad.team.formation.plan_transition`).
+
+    Attributes:
+        leader: The member that published it (slot 0's owner).
+        shape: The shape flown.
+        members: Who has a slot, the leader first.
+        knots_B: Per member, its offsets at the phase boundaries, (P + 1, 3) m, leader frame.
+        knot_t_s: When each knot is reached, (P + 1,) s; the first is the transition's start.
+        expansion: Scale of the middle phase (1 when there is none).
+    """
 
     leader: int
     shape: str
     members: tuple[int, ...]
-    old_B: dict[int, np.ndarray] = field(default_factory=dict)
-    new_B: dict[int, np.ndarray] = field(default_factory=dict)
-    t0_s: float = 0.0
-    t1_s: float = 0.0
+    knots_B: dict[int, np.ndarray] = field(default_factory=dict)
+    knot_t_s: tuple[float, ...] = (0.0, 0.0)
+    expansion: float = 1.0
+
+    @classmethod
+    def from_plan(cls, leader: int, shape: str, members: tuple[int, ...],
+                  plan: fm.Transition, t0_s: float, spans_s: list[float]) -> SlotTable:
+        """The table of a planned transition starting at ``t0_s`` (members in the plan's
+        row order, the leader first), its phases lasting ``spans_s``."""
+        table = cls(leader, shape, members, expansion=plan.expansion,
+                    knot_t_s=tuple(t0_s + float(x) for x in np.cumsum([0.0, *spans_s])))
+        for k, j in enumerate(members):
+            table.knots_B[j] = plan.knots_B[:, k]
+        return table
+
+    def describe(self, plan: fm.Transition) -> str:
+        """One line for the event log: shape, size, timing and how the plan was made."""
+        how = (["mirrored"] if plan.mirrored else []) \
+            + ([f"re-anchored on slot {plan.leader_slot}"] if plan.leader_slot else []) \
+            + ([f"expanding x{plan.expansion:.2f} to keep {plan.min_distance_m:.2f} m"]
+               if plan.expansion > 1.0 else [])
+        extra = f" ({', '.join(how)})" if how else ""
+        return (f"'{self.shape}' with {len(self.members)} members, transition "
+                f"{self.t1_s - self.t0_s:.1f} s (until {self.t1_s:.1f} s){extra}")
+
+    @property
+    def t0_s(self) -> float:
+        """Start of the transition, s."""
+        return self.knot_t_s[0]
+
+    @property
+    def t1_s(self) -> float:
+        """End of the transition, s."""
+        return self.knot_t_s[-1]
+
+    def has(self, drone: int) -> bool:
+        """Whether ``drone`` has a slot."""
+        return drone in self.knots_B
+
+    def target_B(self, drone: int) -> np.ndarray:
+        """The drone's slot once the transition is over, (3,) m."""
+        return self.knots_B[drone][-1]
 
     def offset_B(self, drone: int, t_s: float) -> np.ndarray | None:
         """The drone's offset in the leader frame at ``t_s`` (None if it has no slot)."""
-        if drone not in self.new_B:
+        if drone not in self.knots_B:
             return None
-        span = self.t1_s - self.t0_s
-        s = 1.0 if span <= 0 else float(fm.min_jerk((t_s - self.t0_s) / span))
-        return (1.0 - s) * self.old_B[drone] + s * self.new_B[drone]
+        p, s, _, _ = self._phase(t_s)
+        k = self.knots_B[drone]
+        return (1.0 - s) * k[p] + s * k[p + 1]
 
-    def offset_rate_B(self, drone: int, t_s: float) -> np.ndarray:
-        """d/dt of :meth:`offset_B`, leader frame, m/s (zero outside the transition)."""
-        span = self.t1_s - self.t0_s
-        if drone not in self.new_B or span <= 0 or not self.t0_s <= t_s <= self.t1_s:
-            return np.zeros(3)
-        return (self.new_B[drone] - self.old_B[drone]) * float(fm.min_jerk_rate(
-            (t_s - self.t0_s) / span)) / span
+    def _phase(self, t_s: float) -> tuple[int, float, float, float]:
+        """(phase index, min-jerk blend s, ds/dt in 1/s, d2s/dt2 in 1/s^2) at ``t_s``."""
+        times = self.knot_t_s
+        p = min(max(bisect.bisect_right(times, t_s) - 1, 0), len(times) - 2)
+        span = times[p + 1] - times[p]
+        if span <= 0:
+            return p, 1.0, 0.0, 0.0
+        x = (t_s - times[p]) / span
+        if x <= 0.0:
+            return p, 0.0, 0.0, 0.0
+        if x >= 1.0:
+            return p, 1.0, 0.0, 0.0
+        # fm.min_jerk and its derivatives, on a float.
+        return (p, x**3 * (10.0 - 15.0 * x + 6.0 * x * x), 30.0 * (x * (1.0 - x)) ** 2 / span,
+                x * (60.0 - 180.0 * x + 120.0 * x * x) / (span * span))
 
-    def arrays(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(has_slot (n,), old (n, 3), new (n, 3)) for vectorised use; cached."""
-        cached = getattr(self, "_arrays", None)
+    def _knots(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(has (n,), knots (P + 1, n, 3)); cached."""
+        cached = getattr(self, "_cache", None)
         if cached is None or len(cached[0]) != n:
             has = np.zeros(n, dtype=bool)
-            old, new = np.zeros((n, 3)), np.zeros((n, 3))
-            for j, o in self.new_B.items():
-                has[j], new[j], old[j] = True, o, self.old_B[j]
-            cached = (has, old, new)
-            self._arrays = cached
-            both = np.concatenate([old[has], new[has]])
-            self._half_width = float(np.abs(both[:, 1]).max()) if len(both) else 0.0
-            self._reach = float(np.linalg.norm(new[has][:, :2], axis=1).max()) if has.any() \
+            knots = np.zeros((len(self.knot_t_s), n, 3))
+            for j, k in self.knots_B.items():
+                has[j], knots[:, j] = True, k
+            span = knots[:, has]
+            self._half_width = float(np.abs(span[..., 1]).max()) if has.any() else 0.0
+            self._reach = float(np.linalg.norm(span[..., :2], axis=-1).max()) if has.any() \
                 else 0.0
+            cached = (has, knots)
+            self._cache = cached
+            self._last = None
         return cached
 
+    def at(self, t_s: float, n: int
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every member's offset, its rate and its acceleration at ``t_s``, vectorised.
+
+        Returns:
+            (has_slot (n,), offsets (n, 3) m, their rates (n, 3) m/s, their accelerations
+            (n, 3) m/s^2), leader frame; rows without a slot are zero.
+        """
+        has, knots = self._knots(n)
+        last = self._last
+        if last is not None and last[0] == t_s:
+            return last[1]
+        p, s, rate, acc = self._phase(t_s)
+        old, new = knots[p], knots[p + 1]
+        step = new - old
+        out = (has, (1.0 - s) * old + s * new, rate * step, acc * step)
+        self._last = (t_s, out)
+        return out
+
     def half_width(self, n: int) -> float:
-        """Largest lateral slot offset during the transition, m."""
-        self.arrays(n)
+        """Largest lateral offset at any knot of the transition, m."""
+        self._knots(n)
         return self._half_width
 
     def reach(self, n: int) -> float:
-        """Largest horizontal distance of a target slot from the leader's, m."""
-        self.arrays(n)
+        """Largest horizontal distance of an offset from the formation origin at any knot, m."""
+        self._knots(n)
         return self._reach
-
-    def blend(self, t_s: float) -> tuple[float, float]:
-        """(s, ds/dt) of the transition at ``t_s``."""
-        span = self.t1_s - self.t0_s
-        if span <= 0:
-            return 1.0, 0.0
-        x = (t_s - self.t0_s) / span
-        rate = float(fm.min_jerk_rate(x)) / span if 0.0 <= x <= 1.0 else 0.0
-        return float(fm.min_jerk(x)), rate
 
 
 @dataclass(frozen=True)
@@ -111,6 +197,8 @@ class LeaderMsg:
         ref_p_W: The leader's own reference (where slot 0 is), (3,) m.
         ref_v_W: Its velocity, (3,) m/s: the followers' velocity matching term.
         turn_rate_radps: How fast the formation frame is turning, rad/s.
+        ref_a_W: Its acceleration, (3,) m/s^2, or None for zero.
+        turn_accel_radps2: The frame's angular acceleration, rad/s^2.
     """
 
     t_s: float
@@ -119,6 +207,8 @@ class LeaderMsg:
     ref_p_W: np.ndarray
     ref_v_W: np.ndarray
     turn_rate_radps: float = 0.0
+    ref_a_W: np.ndarray | None = None
+    turn_accel_radps2: float = 0.0
 
 
 class Broadcast(NamedTuple):
@@ -126,3 +216,35 @@ class Broadcast(NamedTuple):
 
     lead: LeaderMsg | None  # present while the member leads
     hits: np.ndarray | None  # its latest ray hits, (k, 3), on the steps it scanned
+
+
+def succession(believed: np.ndarray, alive: np.ndarray, active: np.ndarray,
+               last_table: list[SlotTable | None]) -> np.ndarray:
+    """Who each member follows, from its own view only (the succession rule), (N,) ints.
+
+    A member keeps its leader while it hears it. Once the leader is lost it follows the member
+    whose slot in the last slot table it received lies nearest the leader's slot (ties to the
+    lower index), so the new leader has the shortest way into slot 0; with no table, the
+    lowest index it hears.
+
+    Args:
+        believed: Each member's leader so far, (N,).
+        alive: Row i hears column j, (N, N) bool.
+        active: Running members, (N,) bool.
+        last_table: The last slot table each member followed (None if none).
+    """
+    n = len(believed)
+    out = believed.copy()
+    lost = active & ~alive[np.arange(n), out]
+    for i in np.flatnonzero(lost):
+        L = int(out[i])
+        table = last_table[i]
+        candidates = [j for j in range(n) if alive[i, j] and j != L]
+        slotted = [j for j in candidates if table is not None and table.has(j)]
+        if slotted:
+            dist = [round(float(np.linalg.norm(table.target_B(j)[:2])), 6) for j in slotted]
+            out[i] = slotted[int(np.lexsort((slotted, dist))[0])]
+        else:
+            out[i] = min(candidates) if candidates else i
+    return out
+
