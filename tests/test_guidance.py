@@ -12,7 +12,7 @@ from mjquad import sim
 from mjquad.io import scenario
 from mjquad.io.scenario import ScenarioError
 
-PERIODS_S = (0.01, 0.025, 0.05, 0.1)  # the control period first
+PERIODS_S = (0.01, 0.02, 0.05, 0.1)  # the control period first
 
 
 def _metrics(period_s: float) -> dict:

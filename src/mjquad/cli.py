@@ -1,7 +1,9 @@
 """`mjquad` command line: simulate, compare, tune, fit-thrust, scenarios.
 
 Exit codes: 0 the run completed; 2 bad input (one line on stderr naming file, key and value);
-3 the run ended early (collision, crash, divergence, blocked); its outputs are still written.
+3 the run ended early (collision, crash, divergence, blocked); its outputs are still written;
+130 / 143 stopped by SIGINT (Ctrl-C) / SIGTERM at the next control step (or between tuning
+evaluations), with one line on stderr; what was done so far is written.
 """
 
 from __future__ import annotations
@@ -37,6 +39,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--out", type=Path, help="rerun recording path (default runs/<name>.rrd)")
     s.add_argument("--metrics", type=Path, help="metrics JSON path (default runs/<name>.json)")
     s.add_argument("--no-record", action="store_true", help="skip the rerun recording")
+    s.add_argument("--record-rate", type=float, metavar="HZ",
+                   help="recording rate of poses and time series (default: the scenario's "
+                   "[physics] record_rate_hz, 25 Hz); events are exact")
+    _progress_flags(s)
     s.set_defaults(func=_simulate)
     c = sub.add_parser("compare", help="run a scenario with several controllers; PNG + table")
     c.add_argument("--scenario", required=True, help="built-in name or TOML path")
@@ -45,6 +51,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--png", type=Path, help="figure path (default runs/compare_<name>.png)")
     c.add_argument("--metrics", type=Path, help="JSON with every run's metrics "
                    "(default runs/compare_<name>.json)")
+    _progress_flags(c)
     c.set_defaults(func=_compare)
     t = sub.add_parser("tune", help="tune gains: Nelder-Mead, then evolution (seed Table 4)")
     t.add_argument("--controller", choices=controllers, required=True)
@@ -55,6 +62,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", type=Path, help="gain file to write "
                    "(default runs/<controller>_tuned_<loop>.toml)")
+    t.add_argument("--quiet", action="store_true", help="no progress output")
     t.set_defaults(func=_tune)
     f = sub.add_parser("fit-thrust", help="fit the thrust-RPM polynomial to Table 2")
     f.add_argument("--table", type=Path, help="CSV with columns rpm,thrust_n "
@@ -63,6 +71,13 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list the built-in scenarios").set_defaults(
         func=_scenarios)
     return p
+
+
+def _progress_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    p.add_argument("--progress-every", type=float, default=10.0, metavar="S",
+                   help="wall seconds between progress lines when stderr is not a terminal "
+                   "(default 10)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,29 +98,79 @@ def main(argv: list[str] | None = None) -> int:
 def _simulate(args: argparse.Namespace) -> int:
     from mjquad import sim
     from mjquad.io import metrics, scenario, summary
+    from mjquad.io.interrupt import StopSignals
+    from mjquad.io.stream import StreamConfig
 
-    if args.seed is not None and args.seed < 0:
-        raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
-    sc = scenario.load(args.scenario)
-    controller = args.controller or sc.controller.type
-    seed = sc.seed if args.seed is None else args.seed
-    stem = f"{sc.name}_{controller}_seed{seed}"
-    rrd = args.out or Path("runs") / f"{stem}.rrd"
-    mjson = args.metrics or Path("runs") / f"{stem}.json"
-    for path, flag in ((rrd, "--out"), (mjson, "--metrics")):
-        if path.exists() and path.is_dir():
-            raise ValueError(f"{flag} = {path}: is a directory, expected a file path")
-    built = sim.build(sc, controller=args.controller, gains=args.gains, seed=seed)
-    result = sim.execute(built)
-    written = [_write(lambda: metrics.write_json(result.metrics, mjson), mjson)]
-    if not args.no_record:
-        from mjquad.io.recording import write_rrd
-
-        written.append(_write(lambda: write_rrd(result, rrd), rrd))
-    print(summary.run_summary(result))
-    for path in written:
-        print(f"wrote {path}")
+    with StopSignals() as signals:
+        if args.seed is not None and args.seed < 0:
+            raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
+        sc = scenario.load(args.scenario)
+        controller = args.controller or sc.controller.type
+        seed = sc.seed if args.seed is None else args.seed
+        stem = f"{sc.name}_{controller}_seed{seed}"
+        rrd = args.out or Path("runs") / f"{stem}.rrd"
+        mjson = args.metrics or Path("runs") / f"{stem}.json"
+        rate = _record_rate(args.record_rate, sc)
+        _check_writable(mjson, "--metrics")
+        if not args.no_record:
+            _check_writable(rrd, "--out")
+        progress = _progress(args, sc.duration_s)
+        built = sim.build(sc, controller=args.controller, gains=args.gains, seed=seed)
+        cfg = StreamConfig(rrd_path=None if args.no_record else rrd, rate_hz=rate)
+        try:
+            result = sim.execute(built, stream=cfg, stop=signals.reason, progress=progress)
+        finally:
+            progress.close()
+        written = [_write(lambda: metrics.write_json(result.metrics, mjson), mjson)]
+        if not args.no_record:
+            written.append(rrd)
+        print(summary.run_summary(result))
+        for path in written:
+            print(f"wrote {path}")
+        if result.status == "interrupted":
+            _interrupted(signals, f"at t = {result.sim_time_s:.2f} s of {sc.duration_s:g} s "
+                         f"simulated; wrote {', '.join(map(str, written))}")
+            return signals.exit_code
     return EXIT_OK if result.status == "completed" else EXIT_RUN_FAILED
+
+
+def _record_rate(flag: float | None, sc) -> float:
+    """The recording rate from ``--record-rate`` or the scenario, checked against control."""
+    if flag is None:
+        return sc.physics.record_rate_hz
+    control_hz = 1.0 / sc.physics.control_timestep_s
+    if not 0 < flag <= control_hz * (1 + 1e-9):
+        raise ValueError(f"--record-rate = {flag:g}: must be > 0 and <= the control rate "
+                         f"{control_hz:g} Hz")
+    return flag
+
+
+def _progress(args: argparse.Namespace, total_s: float):
+    from mjquad.io.progress import Progress
+
+    if not args.progress_every > 0:
+        raise ValueError(f"--progress-every = {args.progress_every:g}: must be > 0")
+    return Progress(total_s, quiet=args.quiet, every_s=args.progress_every)
+
+
+def _interrupted(signals, what: str) -> None:
+    """The one stderr line of an interrupted command."""
+    print(f"mjquad: interrupted by {signals.name or 'a stop request'} {what}", file=sys.stderr,
+          flush=True)
+
+
+def _check_writable(path: Path, flag: str) -> None:
+    """Fails before a long run, not after it, when an output cannot be written (exit 2)."""
+    import os
+
+    if path.exists() and path.is_dir():
+        raise ValueError(f"{flag} = {path}: is a directory, expected a file path")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"cannot write {path}: {e.strerror or e}") from None
+    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise ValueError(f"cannot write {path}: permission denied")
 
 
 def _write(write, path: Path) -> Path:
@@ -119,22 +184,39 @@ def _write(write, path: Path) -> Path:
 def _compare(args: argparse.Namespace) -> int:
     from mjquad import sim
     from mjquad.io import figures, metrics, scenario, summary
+    from mjquad.io.interrupt import StopSignals
+    from mjquad.io.stream import StreamConfig
 
-    if args.seed is not None and args.seed < 0:
-        raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
-    sc = scenario.load(args.scenario)
-    seed = sc.seed if args.seed is None else args.seed
-    png = args.png or Path("runs") / f"compare_{sc.name}.png"
-    mjson = args.metrics or Path("runs") / f"compare_{sc.name}.json"
-    results = []
-    for ctrl in args.controllers:
-        built = sim.build(sc, controller=ctrl, seed=seed)
-        results.append(sim.execute(built))
-    print(summary.compare_table(results))
-    metrics.write_json({r.controller: r.metrics for r in results}, mjson)
-    figures.step_responses(results, png)
-    print(f"wrote {mjson}")
-    print(f"wrote {png}")
+    with StopSignals() as signals:
+        if args.seed is not None and args.seed < 0:
+            raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
+        sc = scenario.load(args.scenario)
+        seed = sc.seed if args.seed is None else args.seed
+        png = args.png or Path("runs") / f"compare_{sc.name}.png"
+        mjson = args.metrics or Path("runs") / f"compare_{sc.name}.json"
+        _check_writable(mjson, "--metrics")
+        _check_writable(png, "--png")
+        results = []
+        for ctrl in args.controllers:
+            progress = _progress(args, sc.duration_s)
+            built = sim.build(sc, controller=ctrl, seed=seed)
+            try:
+                results.append(sim.execute(built, stream=StreamConfig(), stop=signals.reason,
+                                           progress=progress))
+            finally:
+                progress.close()
+            if signals.requested():
+                break
+        print(summary.compare_table(results))
+        _write(lambda: metrics.write_json({r.controller: r.metrics for r in results}, mjson),
+               mjson)
+        figures.step_responses(results, png)
+        print(f"wrote {mjson}")
+        print(f"wrote {png}")
+        if signals.requested():
+            _interrupted(signals, f"during the {results[-1].controller} run; wrote {mjson}, "
+                         f"{png}")
+            return signals.exit_code
     return EXIT_OK if all(r.status == "completed" for r in results) else EXIT_RUN_FAILED
 
 
@@ -144,44 +226,53 @@ def _tune(args: argparse.Namespace) -> int:
     from mjquad import tuning
     from mjquad.io import gains as gains_mod
     from mjquad.io import summary
+    from mjquad.io.interrupt import StopSignals
 
-    if args.seed < 0:
-        raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
-    base = gains_mod.load(args.controller, args.gains)
-    out = args.out or Path("runs") / f"{args.controller}_tuned_{args.loop}.toml"
-    if out.exists() and out.is_dir():
-        raise ValueError(f"--out = {out}: is a directory, expected a file path")
-    ev = tuning.Evaluator(args.controller, args.loop, base)
-    before_metrics = ev.step_metrics(base)
-    t0 = time.perf_counter()
+    with StopSignals() as signals:
+        if args.seed < 0:
+            raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
+        base = gains_mod.load(args.controller, args.gains)
+        out = args.out or Path("runs") / f"{args.controller}_tuned_{args.loop}.toml"
+        _check_writable(out, "--out")
+        ev = tuning.Evaluator(args.controller, args.loop, base)
+        before_metrics = ev.step_metrics(base)
+        t0 = time.perf_counter()
 
-    def progress(stage: str, k: int, best: float, median: float) -> None:
-        total = tuning.BUDGETS[args.budget]["generations"]
-        if stage == "simplex":
-            print(f"simplex: {k} evaluations, cost {best:.4f}", flush=True)
-            return
-        filled = int(30 * k / total)
-        print(f"\rgeneration {k:>4}/{total} [{'#' * filled}{'.' * (30 - filled)}] "
-              f"best {best:.4f} median {median:.4f} ({time.perf_counter() - t0:.0f} s)",
-              end="" if k < total else "\n", flush=True)
+        def progress(stage: str, k: int, best: float, median: float) -> None:
+            total = tuning.BUDGETS[args.budget]["generations"]
+            if stage == "simplex":
+                print(f"simplex: {k} evaluations, cost {best:.4f}", flush=True)
+                return
+            filled = int(30 * k / total)
+            print(f"\rgeneration {k:>4}/{total} [{'#' * filled}{'.' * (30 - filled)}] "
+                  f"best {best:.4f} median {median:.4f} ({time.perf_counter() - t0:.0f} s)",
+                  end="" if k < total else "\n", flush=True)
 
-    res = tuning.tune(ev, budget=args.budget, seed=args.seed, progress=progress)
-    wall = time.perf_counter() - t0
-    if res.interrupted:
-        print("\ninterrupted: keeping the best gains so far")
-    after_metrics = ev.step_metrics(res.gains)
-    print(summary.tune_table(res, ev.tests, before_metrics, after_metrics))
-    rate = res.evaluations / wall if wall > 0 else float("nan")
-    header = (f"Tuned by `mjquad tune --controller {args.controller} --loop {args.loop} "
-              f"--budget {args.budget} --seed {args.seed}` from '{args.gains}'.\n"
-              f"Cost {res.before_cost:.4f} -> {res.after_cost:.4f} (simplex "
-              f"{res.simplex_cost:.4f}); {res.evaluations} evaluations, {res.generations} "
-              f"generations in {wall:.0f} s ({rate:.0f} evaluations/s)"
-              + (", interrupted." if res.interrupted else "."))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(gains_mod.dump(args.controller, res.gains, header))
-    print(f"{res.evaluations} evaluations in {wall:.1f} s ({rate:.0f}/s)")
-    print(f"wrote {out}")
+        b = tuning.BUDGETS[args.budget]
+        print(f"tuning {args.controller} {args.loop} from '{args.gains}': budget {args.budget} "
+              f"({b['simplex_evals']} simplex evaluations, population {b['population']}, "
+              f"{b['generations']} generations); Ctrl-C keeps the best gains so far", flush=True)
+        res = tuning.tune(ev, budget=args.budget, seed=args.seed,
+                          progress=None if args.quiet else progress, stop=signals.requested)
+        wall = time.perf_counter() - t0
+        if res.interrupted:
+            print("\ninterrupted: keeping the best gains so far")
+        after_metrics = ev.step_metrics(res.gains)
+        print(summary.tune_table(res, ev.tests, before_metrics, after_metrics))
+        rate = res.evaluations / wall if wall > 0 else float("nan")
+        header = (f"Tuned by `mjquad tune --controller {args.controller} --loop {args.loop} "
+                  f"--budget {args.budget} --seed {args.seed}` from '{args.gains}'.\n"
+                  f"Cost {res.before_cost:.4f} -> {res.after_cost:.4f} (simplex "
+                  f"{res.simplex_cost:.4f}); {res.evaluations} evaluations, {res.generations} "
+                  f"generations in {wall:.0f} s ({rate:.0f} evaluations/s)"
+                  + (", interrupted." if res.interrupted else "."))
+        _write(lambda: out.write_text(gains_mod.dump(args.controller, res.gains, header)), out)
+        print(f"{res.evaluations} evaluations in {wall:.1f} s ({rate:.0f}/s)")
+        print(f"wrote {out}")
+        if res.interrupted:
+            _interrupted(signals, f"after {res.generations} generations ({res.evaluations} "
+                         f"evaluations); wrote the best gains so far to {out}")
+            return signals.exit_code or EXIT_OK
     return EXIT_OK
 
 

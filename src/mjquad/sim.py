@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,8 +26,10 @@ from mjquad.control.base import Controller
 from mjquad.io import gains as gains_mod
 from mjquad.io import metrics as metrics_mod
 from mjquad.io import scenario as scenario_mod
+from mjquad.io import stream as stream_mod
 from mjquad.io.result import Result, Route
 from mjquad.io.scenario import Scenario, ScenarioError
+from mjquad.io.stream import StreamConfig, StreamLog
 from mjquad.parts import Episode, TeamParts
 from mjquad.physics import aero
 from mjquad.physics.aero import AeroComponent
@@ -303,40 +305,97 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
 
 
 def run(sc: Scenario, *, controller: str | None = None, gains: str | None = None,
-        seed: int | None = None, linear_transmission: bool = True) -> Result:
-    """Runs a scenario to its end (time limit or a terminal event) and returns the Result."""
+        seed: int | None = None, linear_transmission: bool = True,
+        stream: StreamConfig | None = None) -> Result:
+    """Runs a scenario to its end (time limit or a terminal event) and returns the Result.
+
+    With ``stream``, the run is streamed (see :func:`execute`); else every sample is kept.
+    """
     return execute(build(sc, controller=controller, gains=gains, seed=seed,
-                         linear_transmission=linear_transmission))
+                         linear_transmission=linear_transmission), stream=stream)
 
 
-def execute(b: Built) -> Result:
-    """Steps a built simulation from a fresh episode to the end."""
-    b.env.reset()
-    return execute_from_current(b)
+StopFn = Callable[[], object]  # falsy: go on; True or a reason ("SIGINT"): stop
+ProgressFn = Callable[[float], None]  # receives the simulated time after each control step
 
 
-def execute_from_current(b: Built) -> Result:
-    """Steps a built simulation from where it is to the end of its episode."""
+def execute(b: Built, *, stream: StreamConfig | None = None, stop: StopFn | None = None,
+            progress: ProgressFn | None = None) -> Result:
+    """Steps a built simulation from a fresh episode to the end.
+
+    Args:
+        b: The built simulation.
+        stream: Stream the run (:mod:`mjquad.io.stream`): metrics accumulated every control
+            step, the ``.rrd`` written as it goes, a bounded decimated trajectory in the
+            Result. Without it, every sample is kept and measured at the end.
+        stop: Polled after every control step; a truthy value ends the run (``interrupted``).
+        progress: Called after every control step with the simulated time, s.
+    """
+    if stream is None:
+        b.env.reset()
+    else:
+        sc, cdt = b.scenario, float(b.task.control_timestep)
+        previous = b.task.log_factory
+        b.task.log_factory = stream_mod.log_factory(
+            stream, scenario=sc, controller=b.controller_name, seed=b.episode.seed,
+            route=b.route, initial_p_W=b.episode.initial_state.p_W,
+            hull_radius_m=b.hull_radius_m, control_dt_s=cdt,
+            gust_windows=b.parts.wind.gust_windows(sc.duration_s + cdt))
+        try:
+            b.env.reset()  # the task makes the episode's log here
+        finally:
+            b.task.log_factory = previous
+    return execute_from_current(b, stop=stop, progress=progress)
+
+
+def execute_from_current(b: Built, *, stop: StopFn | None = None,
+                         progress: ProgressFn | None = None) -> Result:
+    """Steps a built simulation from where it is to the end of its episode (see
+    :func:`execute` for ``stop`` and ``progress``)."""
     env, task = b.env, b.task
+    log = task.log
+    streamed = isinstance(log, StreamLog)
     status, message = "completed", ""
     no_action = np.zeros(0)
     wall0 = time.perf_counter()
     try:
         ts = env.step(no_action)
-        while not ts.last():
+        while True:
+            t = float(env.physics.data.time)
+            if streamed and task.sensed:  # hits go to the recording as they come
+                log.sense(task.sensed)
+                task.sensed.clear()
+            if progress is not None:
+                progress(t)
+            if ts.last():
+                status, message = task.status, task.message
+                break
+            why = stop() if stop is not None else None
+            if why:
+                status = "interrupted"
+                message = f"t={t:.2f} s: interrupted" + (
+                    f" by {why}" if isinstance(why, str) else "")
+                break
             ts = env.step(no_action)
-        status, message = task.status, task.message
     except (control.PhysicsError, DivergenceError) as e:
         status, message = "diverged", _divergence_message(env, task, e)
+    except BaseException:
+        if streamed:
+            log.close(None)  # what was recorded stays readable
+        raise
     wall = time.perf_counter() - wall0
-    return metrics_mod.attach(result_of(b, status=status, message=message, wall_time_s=wall))
+    result = result_of(b, status=status, message=message, wall_time_s=wall)
+    return log.finish(result) if streamed else metrics_mod.attach(result)
 
 
 def result_of(b: Built, *, status: str, message: str, wall_time_s: float) -> Result:
-    """The Result of the episode the task has flown so far (plain data, no live objects)."""
+    """The Result of the episode the task has flown so far (plain data, no live objects);
+    a streamed run's trajectory and sensed hits are the ones its log kept."""
     task, physics, sc = b.task, b.env.physics, b.scenario
-    trajectory = task.log.freeze()
-    t_last = float(trajectory.t_s[-1]) if len(trajectory.t_s) else 0.0
+    log = task.log
+    trajectory = log.freeze()
+    t_last = float(getattr(log, "t_last", trajectory.t_s[-1] if len(trajectory.t_s) else 0.0))
+    sensed = tuple(getattr(log, "sensed", ())) + tuple(task.sensed)
     return Result(
         scenario=sc.name, controller=b.controller_name, seed=b.episode.seed, status=status,
         message=message, trajectory=trajectory, events=tuple(task.all_events()),
@@ -350,10 +409,11 @@ def result_of(b: Built, *, status: str, message: str, wall_time_s: float) -> Res
         hull_radius_m=b.hull_radius_m, zone_radius_m=sc.safety.zone_radius_m,
         gust_windows=(tuple(tuple(map(float, w)) for w in b.parts.wind.gust_windows(t_last))
                       if len(trajectory.t_s) else ()),
-        detours=tuple(b.parts.reference.detours), sensed=tuple(task.sensed),
+        detours=tuple(b.parts.reference.detours), sensed=sensed,
         counters={"rotor_speed_saturations": task.rotors.speed_saturations,
                   "rotor_thrust_saturations": task.rotors.thrust_saturations,
                   "mixer_saturations": task.mixer.saturations},
+        sample_stride=int(getattr(log, "sample_stride", 1)),
     )
 
 

@@ -338,12 +338,19 @@ class TuneResult:
     interrupted: bool
 
 
+class _StopRequestedError(Exception):
+    """Raised inside the search when a stop was requested (caught by :func:`tune`)."""
+
+
 def tune(evaluator: Evaluator, *, budget: str = "quick", seed: int = 0,
-         progress: ProgressFn | None = None) -> TuneResult:
+         progress: ProgressFn | None = None,
+         stop: Callable[[], object] | None = None) -> TuneResult:
     """Nelder–Mead from the preset, then differential evolution seeded from the simplex.
 
-    Ctrl-C (KeyboardInterrupt) ends the search early and returns the best gains so far.
-    Same evaluator, budget and seed give the same result.
+    ``stop`` is polled before each batch of evaluations (one simplex point, one generation);
+    when it returns a truthy value (:meth:`mjquad.io.interrupt.StopSignals.requested` after
+    SIGINT / SIGTERM), or on KeyboardInterrupt, the search ends and the best gains so far are
+    returned with ``interrupted`` set. Same evaluator, budget and seed give the same result.
     """
     from scipy.optimize import differential_evolution, minimize
 
@@ -355,6 +362,8 @@ def tune(evaluator: Evaluator, *, budget: str = "quick", seed: int = 0,
     best = {"x": x0.copy(), "f": np.inf}
 
     def evaluate(X: np.ndarray) -> np.ndarray:
+        if stop is not None and stop():
+            raise _StopRequestedError
         f, _ = evaluator.costs(np.clip(X, lo, hi))
         k = int(np.argmin(f))
         if f[k] < best["f"]:
@@ -393,7 +402,7 @@ def tune(evaluator: Evaluator, *, budget: str = "quick", seed: int = 0,
                                rng=np.random.default_rng(seed + 1), vectorized=True,
                                updating="deferred", polish=False, tol=0.0, atol=0.0,
                                callback=callback)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, _StopRequestedError):
         interrupted = True
     gains = decode(best["x"], evaluator.base, evaluator.genes)
     after, after_terms = evaluator.costs(best["x"][None])

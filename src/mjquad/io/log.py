@@ -1,4 +1,8 @@
-"""Accumulates the team's samples during a run and freezes them into a Trajectory."""
+"""Accumulates the team's samples during a run and freezes them into a Trajectory.
+
+:class:`TrajectoryLog` keeps every sample (short runs, tests, tuning); a streamed run uses
+:class:`mjquad.io.stream.StreamLog`, which has the same ``append`` and ``freeze``.
+"""
 
 from __future__ import annotations
 
@@ -13,8 +17,43 @@ _FIELDS = ("t_s", "p_W", "q_WB", "v_W", "w_B", "p_ref_W", "yaw_ref_rad", "u", "r
            "drag_W")
 
 
+def field_layout(n_drones: int) -> dict[str, tuple[tuple[int, ...], type]]:
+    """Shape of one sample and dtype of each Trajectory field, for N drones."""
+    n = n_drones
+    width = {"p_W": 3, "q_WB": 4, "v_W": 3, "w_B": 3, "p_ref_W": 3, "u": 4, "rotor_cmd_rpm": 4,
+             "rotor_speed_rpm": 4, "thrust_n": 4, "slot_W": 3, "wind_W": 3, "drag_W": 3}
+    out: dict[str, tuple[tuple[int, ...], type]] = {}
+    for k in _FIELDS:
+        if k in ("t_s", "leader"):
+            out[k] = ((), np.float64 if k == "t_s" else np.int64)
+        elif k in width:
+            out[k] = ((n, width[k]), np.float64)
+        else:
+            out[k] = ((n,), bool if k == "active" else np.float64)
+    return out
+
+
+def sample_values(t_s: float, state: TeamState, ref: Reference, u: np.ndarray,
+                  rotors: RotorBank, thrust_n: np.ndarray, active: np.ndarray,
+                  z_meas_m: np.ndarray, extras: dict | None, n: int) -> dict:
+    """One sample's value of every Trajectory field (not copied; ``extras`` as in append)."""
+    extras = extras or {}
+    zeros = None
+    if "wind_W" not in extras or "drag_W" not in extras:
+        zeros = np.zeros((n, 3))
+    return {"t_s": t_s, "p_W": state.p_W, "q_WB": state.q_WB, "v_W": state.v_W,
+            "w_B": state.w_B, "p_ref_W": ref.p_W, "yaw_ref_rad": ref.yaw_rad, "u": u,
+            "rotor_cmd_rpm": rotors.cmd_rpm, "rotor_speed_rpm": rotors.speed_rpm,
+            "thrust_n": thrust_n, "active": active, "z_meas_m": z_meas_m,
+            "slot_W": extras.get("slot_W", ref.p_W), "leader": int(extras.get("leader", 0)),
+            "wind_W": extras.get("wind_W", zeros), "drag_W": extras.get("drag_W", zeros)}
+
+
 class TrajectoryLog:
-    """Per-control-step samples of N drones."""
+    """Per-control-step samples of N drones (all of them: memory grows with the run)."""
+
+    #: Every control step is kept.
+    sample_stride = 1
 
     def __init__(self, n_drones: int) -> None:
         self.n = n_drones

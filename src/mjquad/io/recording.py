@@ -1,7 +1,11 @@
-"""Rerun recorder: writes a :class:`~mjquad.io.result.Result` as a rerun ``.rrd`` file.
+"""Rerun recorder: streams a run into a rerun ``.rrd`` file while it goes, or writes a
+finished :class:`~mjquad.io.result.Result` (:func:`write_rrd`, which replays it).
 
-Everything is logged on one duration timeline, ``sim_time`` (simulation time, s), mostly with
-``send_columns`` so that long runs of large teams stay fast. World frame, z up, metres.
+The file sink is opened first (with the default blueprint), then each block of samples is sent
+with ``send_columns`` as it comes (:meth:`Recorder.write`), so the recording never waits for
+the end of the run and never holds it in memory. Poses and time series are logged every
+``stride``-th control step (the recording rate); motor stops/restarts and events at their exact
+times. Everything is on one duration timeline, ``sim_time`` (s). World frame, z up, metres.
 
 Entity layout:
     ``run``: static Markdown summary of the run (scenario, controller, seed, status).
@@ -29,390 +33,360 @@ Entity layout:
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import math
 import pathlib
 import uuid
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
-from mjquad.io.result import Result
+from mjquad.io import scene
+from mjquad.io.accumulate import separation_per_sample
+from mjquad.io.result import Result, Trajectory
+from mjquad.io.scene import (
+    INACTIVE_RGB,
+    TIMELINE,
+    WARN_KINDS,
+    drone_rgb,
+    time_column,
+)
 from mjquad.state import Obstacle
 
-#: Name of the (duration) timeline, in seconds of simulated time.
-TIMELINE = "sim_time"
+__all__ = ["MAX_PLOTTED_DRONES", "TIMELINE", "WARN_KINDS", "Recorder", "recording_id",
+           "recording_id_of", "write_rrd"]
+
 #: Time series are logged for the first this-many drones only; poses are logged for all.
 MAX_PLOTTED_DRONES = 10
-#: A trail has at most about this many vertices (the trajectory is sub-sampled evenly).
+#: A trail has at most about this many vertices (sub-sampled evenly over the planned run).
 MAX_TRAIL_POINTS = 100
-MAX_LINK_ROWS = 500  # time samples of the slots and links (sub-sampled beyond)
-#: Event kinds logged at WARN level; every other kind is INFO.
-WARN_KINDS = frozenset({"collision", "crash", "crashed", "diverged"})
-
-#: Drone shape in the body frame: arm length, arm cross-section, rotor radius, m.
-ARM_LENGTH_M = 0.46
-ARM_SECTION_M = 0.02
-ROTOR_RADIUS_M = 0.15
-ROTOR_CENTERS_B = np.array(
-    [[0.23, 0.0, 0.058], [-0.23, 0.0, 0.058], [0.0, 0.23, 0.058], [0.0, -0.23, 0.058]]
-)
+MAX_LINK_ROWS = 500  # time samples of the slots, links, zone and wind arrows over the run
+#: Rows per block when :func:`write_rrd` replays a finished Result.
+REPLAY_BLOCK = 1024
+#: Recorded rows buffered before they are sent (one chunk per entity per window), and the
+#: memory that window may take.
+WINDOW_ROWS, WINDOW_BYTES = 2048, 8 * 2**20
+SENSED_POINTS_PER_WINDOW = 200_000  # ray hits buffered at most (then sent early)
 
 _NAMESPACE = uuid.UUID("5b0c7e52-8d7e-4c1e-9a57-2f3d6f0b9a11")
-_TAB10_HEX = "1f77b4ff7f0e2ca02cd627289467bd8c564be377c27f7f7fbcbd2217becf"  # matplotlib tab10
-_PALETTE = np.frombuffer(bytes.fromhex(_TAB10_HEX), dtype=np.uint8).reshape(-1, 3)
-_AXIS_RGB = np.array([[220, 50, 50], [50, 170, 50], [50, 90, 220]], dtype=np.uint8)
-_REF_RGB = (0.5 * _AXIS_RGB + 127).astype(np.uint8)  # paler shades of the axis colours
-_INACTIVE_RGB = np.array([90, 90, 90], dtype=np.uint8)
-_OBSTACLE_RGBA = (150, 110, 80, 255)
-_SOLID = rr.components.FillMode.Solid
+
+
+def recording_id_of(scenario: str, controller: str, seed: int) -> str:
+    """Deterministic recording id (a UUID5 string) of a scenario, controller and seed."""
+    return str(uuid.uuid5(_NAMESPACE, f"{scenario}|{controller}|{seed}"))
 
 
 def recording_id(result: Result) -> str:
-    """Deterministic recording id (a UUID5 string) of a run.
+    """Deterministic recording id of a run: the same for the same scenario, controller, seed."""
+    return recording_id_of(result.scenario, result.controller, result.seed)
+
+
+class Recorder:
+    """Streams a run into a ``.rrd`` file: open, :meth:`write` blocks, :meth:`finish`.
 
     Args:
-        result: The run.
+        path: Output ``.rrd`` file (parent dirs created).
+        n_drones: Team size N.
+        control_dt_s: Time between consecutive samples fed to :meth:`write`, s.
+        planned_steps: Samples the run will have (sets the trail and overlay sub-sampling).
+        recording_id: Rerun recording id.
+        name: Recording name shown by the viewer.
+        obstacles: The arena's obstacles (logged statically).
+        zone_radius_m: Radius of the leader's safety zone ring (0: none).
+        rate_hz: Recording rate of poses and time series, Hz; None: every sample.
+        wind: Log wind arrows and wind / drag series.
+        application_id: Rerun application id.
 
-    Returns:
-        The same id for the same scenario, controller and seed.
+    Raises:
+        RuntimeError: Rerun logging is disabled (e.g. ``RERUN=off`` in the environment).
+        ValueError: An obstacle has an unknown shape (the file is closed first).
     """
-    return str(uuid.uuid5(_NAMESPACE, f"{result.scenario}|{result.controller}|{result.seed}"))
+
+    def __init__(self, path: str | pathlib.Path, *, n_drones: int, control_dt_s: float,
+                 planned_steps: int, recording_id: str, name: str,
+                 obstacles: tuple[Obstacle, ...] = (), zone_radius_m: float = 0.0,
+                 rate_hz: float | None = None, wind: bool = False,
+                 application_id: str = "mjquad") -> None:
+        self.path = pathlib.Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.n = n = int(n_drones)
+        self.stride = 1 if rate_hz is None else max(1, round(1.0 / (rate_hz * control_dt_s)))
+        planned = max(1, int(planned_steps))
+        self.trail_stride = max(1, math.ceil(planned / MAX_TRAIL_POINTS))
+        self.overlay_stride = max(1, planned // MAX_LINK_ROWS)
+        self.obstacles, self.wind = tuple(obstacles), wind
+        self.zone = float(zone_radius_m) if obstacles else 0.0
+        self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
+        if not self.rec.is_enabled():
+            raise RuntimeError("rerun logging is disabled; cannot write a recording")
+        self.rec.save(self.path, default_blueprint=scene.blueprint())
+        self.prev_active: np.ndarray | None = None
+        self.prev_ref = np.full((n, 3), np.nan)
+        self.trails: list[list[np.ndarray]] = [[] for _ in range(n)]
+        self.pending_trails: list[list[tuple[float, np.ndarray]]] = [[] for _ in range(n)]
+        self.last_trail_step = -1
+        self.last = None  # (step, t, p_W) of the last sample
+        self.lo, self.hi = np.full(2, np.inf), np.full(2, -np.inf)
+        self.event_rows: list[tuple[float, str, str]] = []
+        #: Recorded rows are sent in windows of this many (bounded by WINDOW_BYTES).
+        self.chunk_rows = max(16, min(WINDOW_ROWS, WINDOW_BYTES // (8 * 16 * n + 8 * 64)))
+        self.pending: list[dict] = []
+        self.pending_rows = 0
+        self.pending_overlays: list[dict] = []
+        self.pending_sensed: list[tuple[float, np.ndarray]] = []
+        try:
+            self.rec.send_recording_name(name)
+            styles = scene.series_styles(n, wind, MAX_PLOTTED_DRONES)
+            scene.log_static(self.rec, n, self.obstacles, styles, zone=bool(self.zone),
+                             wind=wind)
+        except Exception:
+            self.abort()
+            raise
+
+    # ----------------------------------------------------------------------------- streamed
+
+    def write(self, block: Trajectory, step0: int, separation_m: np.ndarray,
+              formation_error_m: np.ndarray) -> None:
+        """Sends a block of samples whose first row is sample ``step0`` (0-based).
+
+        Args:
+            block: k consecutive samples.
+            step0: Index of the block's first sample in the run.
+            separation_m: Smallest distance between running drones per sample, (k,) m.
+            formation_error_m: Distance of each drone from its slot per sample, (k, N) m.
+        """
+        k = len(block.t_s)
+        if k == 0:
+            return
+        n = self.n
+        t = np.asarray(block.t_s, dtype=np.float64)
+        steps = step0 + np.arange(k)
+        rows = np.flatnonzero(steps % self.stride == 0)
+        p_all, active = np.asarray(block.p_W, dtype=np.float64), np.asarray(block.active, bool)
+        finite = np.isfinite(p_all).all(axis=2)
+        if finite.any():
+            xy = p_all[finite][:, :2]
+            self.lo, self.hi = np.minimum(self.lo, xy.min(0)), np.maximum(self.hi, xy.max(0))
+        self._activity(t, active)
+        p_ref = np.asarray(block.p_ref_W, dtype=np.float64)[rows]
+        moved = np.isfinite(p_ref).all(axis=2)
+        prev = np.concatenate([self.prev_ref[None], p_ref[:-1]])
+        moved &= np.any(p_ref != prev, axis=2)  # only when the reference moves
+        q_xyzw = np.asarray(block.q_WB, np.float64)[rows][:, :, [1, 2, 3, 0]]  # MuJoCo: wxyz
+        if len(rows):
+            self.prev_ref = p_ref[-1].copy()
+            sep = separation_m[rows]
+            self.pending.append({
+                "t": t[rows], "p": p_all[rows], "q": q_xyzw, "ref": p_ref, "moved": moved,
+                "ok": finite[rows] & np.isfinite(q_xyzw).all(axis=2),
+                "sep": np.where(np.isfinite(sep), sep, np.nan),
+                "series": scene.series_values(block, rows, formation_error_m, self.wind,
+                                              MAX_PLOTTED_DRONES)})
+            self.pending_rows += len(rows)
+        trail_rows = np.flatnonzero(steps % self.trail_stride == 0)
+        for i in range(n):
+            self._trail(i, t[trail_rows], p_all[trail_rows, i], finite[trail_rows, i])
+        if len(trail_rows):
+            self.last_trail_step = int(steps[trail_rows[-1]])
+        self.last = (int(steps[-1]), float(t[-1]), p_all[-1].copy())
+        self._overlays(block, np.flatnonzero(steps % self.overlay_stride == 0))
+        if self.pending_rows >= self.chunk_rows:
+            self._emit()
+
+    def _emit(self) -> None:
+        """Sends the buffered recorded rows: one chunk per entity and window, so the file's
+        chunk index (kept in memory until the footer is written) grows slowly."""
+        self._emit_trails()
+        self._emit_overlays()
+        self._emit_sensed()
+        if not self.pending:
+            return
+        rec, n = self.rec, self.n
+        cat = {k: np.concatenate([piece[k] for piece in self.pending])
+               for k in ("t", "p", "q", "ref", "moved", "ok", "sep")}
+        series = {name: np.concatenate([piece["series"][name] for piece in self.pending])
+                  for name in self.pending[0]["series"]}
+        self.pending, self.pending_rows = [], 0
+        t, p, q, ok, ref, moved = (cat[k] for k in ("t", "p", "q", "ok", "ref", "moved"))
+        for i in range(n):
+            good, mv = ok[:, i], moved[:, i]
+            if good.any():
+                rec.send_columns(f"world/drones/{i}", indexes=[time_column(t[good])],
+                                 columns=rr.Transform3D.columns(translation=p[good, i],
+                                                                quaternion=q[good, i]))
+            if mv.any():
+                rec.send_columns(f"world/references/{i}", indexes=[time_column(t[mv])],
+                                 columns=rr.Points3D.columns(positions=ref[mv, i]))
+        when = [time_column(t)]
+        for name, values in series.items():
+            rec.send_columns(f"plots/{name}", indexes=when,
+                             columns=rr.Scalars.columns(scalars=values))
+        if n >= 2:
+            rec.send_columns("plots/separation_m", indexes=when,
+                             columns=rr.Scalars.columns(scalars=cat["sep"]))
+
+    def _activity(self, t: np.ndarray, active: np.ndarray) -> None:
+        """Colours and event rows at every motor stop / restart (exact, full rate)."""
+        first = self.prev_active is None
+        prev = active[0] if first else self.prev_active
+        seq = np.concatenate([prev[None], active])
+        for i in range(self.n):
+            change = list(np.flatnonzero(seq[1:, i] != seq[:-1, i]))
+            if first:
+                change = [0, *change]
+                if not active[0, i]:
+                    self.event_rows.append((float(t[0]), "WARN",
+                                            f"[inactive] drone {i}: inactive at start"))
+            for j in change if not first else change[1:]:
+                state = "restarted (active)" if active[j, i] else "stopped (inactive)"
+                self.event_rows.append((float(t[j]), "WARN",
+                                        f"[inactive] drone {i}: motors {state}"))
+            if change:
+                colors = np.where(active[change, i, None], drone_rgb(i),
+                                  INACTIVE_RGB).astype(np.uint8)
+                when = [time_column(t[change])]
+                self.rec.send_columns(f"world/drones/{i}/arms", when,
+                                      rr.Boxes3D.columns(colors=colors))
+                self.rec.send_columns(f"world/drones/{i}/rotors", when,
+                                      rr.Ellipsoids3D.columns(colors=colors))
+        self.prev_active = active[-1].copy()
+
+    def _trail(self, i: int, t: np.ndarray, p: np.ndarray, ok: np.ndarray) -> None:
+        """Adds trail vertices; each is sent (with the window) as the whole strip so far."""
+        for tk, pk in zip(t[ok], p[ok], strict=True):
+            self.trails[i].append(pk)
+            self.pending_trails[i].append((float(tk), np.array(self.trails[i])))
+
+    def _emit_trails(self) -> None:
+        for i, pending in enumerate(self.pending_trails):
+            if not pending:
+                continue
+            strips = [s for _, s in pending]  # one strip: numpy's fast path
+            self.rec.send_columns(f"world/trails/{i}",
+                                  indexes=[time_column(np.array([t for t, _ in pending]))],
+                                  columns=rr.LineStrips3D.columns(
+                                      strips=strips[0][None] if len(strips) == 1 else strips))
+            pending.clear()
+
+    def _overlays(self, block: Trajectory, rows: np.ndarray) -> None:
+        """Buffers the sub-sampled rows of the slots, links, safety zone and wind arrows."""
+        if len(rows):
+            self.pending_overlays.append({
+                "t": block.t_s[rows], "p": block.p_W[rows], "slot": block.slot_W[rows],
+                "lead": np.asarray(block.leader[rows], dtype=int),
+                "active": np.asarray(block.active[rows], dtype=bool), "wind": block.wind_W[rows]})
+
+    def _emit_overlays(self) -> None:
+        if not self.pending_overlays:
+            return
+        rec, n = self.rec, self.n
+        o = {k: np.concatenate([piece[k] for piece in self.pending_overlays])
+             for k in self.pending_overlays[0]}
+        self.pending_overlays = []
+        r = len(o["t"])
+        t = [time_column(o["t"])]
+        if n >= 2:
+            rec.send_columns("world/slots", indexes=t, columns=rr.Points3D.columns(
+                positions=o["slot"].reshape(-1, 3)).partition([n] * r))
+            lead = o["lead"]
+            mate = o["active"] & (np.arange(n)[None] != lead[:, None])  # running followers
+            pk, jk = np.nonzero(mate)
+            segs = np.stack([o["p"][pk, lead[pk]], o["p"][pk, jk]], axis=1)
+            rec.send_columns("world/links", indexes=t, columns=rr.LineStrips3D.columns(
+                strips=segs.reshape(-1, 2, 3)).partition(mate.sum(axis=1).tolist()))
+        if self.zone:
+            ang = np.linspace(0.0, 2.0 * np.pi, 49)
+            ring = np.column_stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)]) * self.zone
+            lead_p = o["p"][np.arange(r), o["lead"]]
+            rec.send_columns("world/safety_zone", indexes=t, columns=rr.LineStrips3D.columns(
+                strips=ring[None] + lead_p[:, None]))
+        if self.wind:
+            rec.send_columns("world/wind", indexes=t, columns=rr.Arrows3D.columns(
+                origins=o["p"].reshape(-1, 3), vectors=0.5 * o["wind"].reshape(-1, 3))
+                .partition([n] * r))
+
+    def sensed(self, hits) -> None:
+        """Ray hits: (t_s, (k, 3) points) per scan that hit something (sent with the window)."""
+        self.pending_sensed += [(float(t), np.asarray(p, dtype=float).reshape(-1, 3))
+                                for t, p in hits]
+        if sum(len(p) for _, p in self.pending_sensed) > SENSED_POINTS_PER_WINDOW:
+            self._emit_sensed()
+
+    def _emit_sensed(self) -> None:
+        hits, self.pending_sensed = self.pending_sensed, []
+        if hits:
+            self.rec.send_columns(
+                "world/sensed", indexes=[time_column(np.array([h[0] for h in hits]))],
+                columns=rr.Points3D.columns(positions=np.concatenate([h[1] for h in hits]))
+                .partition([len(h[1]) for h in hits]))
+
+    # ------------------------------------------------------------------------------- finish
+
+    def finish(self, result: Result) -> None:
+        """Logs the final trail points, floor, summary, manoeuvres and events; closes the
+        file (footer written)."""
+        try:
+            if self.last is not None and self.last[0] != self.last_trail_step:
+                step, t_last, p_last = self.last
+                for i in range(self.n):
+                    ok = np.isfinite(p_last[i]).all()
+                    self._trail(i, np.array([t_last]), p_last[i:i + 1], np.array([ok]))
+            self._emit()
+            scene.log_summary(self.rec, result, self.lo, self.hi)
+            scene.log_events(self.rec, result, self.event_rows)
+            self.rec.flush()
+        finally:
+            self.abort()
+
+    def abort(self) -> None:
+        """Sends what is buffered (best effort) and closes the file sink, writing the footer;
+        what was sent stays readable."""
+        try:
+            with contextlib.suppress(Exception):
+                self._emit()
+        finally:
+            self.rec.disconnect()
 
 
-def write_rrd(
-    result: Result, path: str | pathlib.Path, *, application_id: str = "mjquad"
-) -> pathlib.Path:
-    """Writes the run as a rerun recording to `path` (parent dirs created) and returns the path.
+def write_rrd(result: Result, path: str | pathlib.Path, *, rate_hz: float | None = None,
+              application_id: str = "mjquad") -> pathlib.Path:
+    """Writes a finished run as a rerun recording to `path` and returns the path.
 
-    Poses, trails and references are logged for every drone. To keep files small, the time
-    series under ``plots/`` are logged only for the first :data:`MAX_PLOTTED_DRONES` (10) drones
-    of larger teams. The file embeds a default blueprint (3D view of ``world``, time-series tabs
-    and the event log) and is complete (footer written, file closed) when this returns.
+    Replays the Result's trajectory through a :class:`Recorder` in blocks. Poses, trails and
+    references are logged for every drone; the time series under ``plots/`` only for the
+    first :data:`MAX_PLOTTED_DRONES` (10). The file embeds a default blueprint and is
+    complete (footer written, file closed) when this returns.
 
     Args:
         result: The run to record.
-        path: Output ``.rrd`` file.
+        path: Output ``.rrd`` file (parent dirs created).
+        rate_hz: Recording rate of poses and series, Hz; None: every sample.
         application_id: Rerun application id (groups recordings in the viewer).
-
-    Returns:
-        `path` as a :class:`pathlib.Path`.
 
     Raises:
         RuntimeError: Rerun logging is disabled (e.g. ``RERUN=off`` in the environment).
         ValueError: An obstacle has an unknown shape.
     """
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream(application_id, recording_id=recording_id(result))
-    if not rec.is_enabled():
-        raise RuntimeError("rerun logging is disabled; cannot write a recording")
-    rec.save(path, default_blueprint=_blueprint())
+    tr = result.trajectory
+    T = len(tr.t_s)
+    rec = Recorder(path, n_drones=tr.n_drones,
+                   control_dt_s=result.control_timestep_s * result.sample_stride,
+                   planned_steps=T, recording_id=recording_id(result),
+                   name=f"{result.scenario} {result.controller} seed {result.seed}",
+                   obstacles=result.obstacles, zone_radius_m=result.zone_radius_m,
+                   rate_hz=rate_hz, wind=bool(T and np.any(tr.wind_W)),
+                   application_id=application_id)
     try:
-        rec.send_recording_name(f"{result.scenario} {result.controller} seed {result.seed}")
-        _log_scene(rec, result)
-        _log_drones(rec, result)
-        _log_plots(rec, result)
-        _log_formation(rec, result)
-        _log_avoidance(rec, result)
-        _log_wind(rec, result)
-        _log_events(rec, result)
-        rec.flush()
-    finally:
-        rec.disconnect()  # closes the file sink, writing the footer
-    return path
-
-
-def _time(t_s: np.ndarray) -> rr.TimeColumn:
-    return rr.TimeColumn(TIMELINE, duration=np.asarray(t_s, dtype=np.float64))
-
-
-def _drone_rgb(i: int) -> np.ndarray:
-    return _PALETTE[i % len(_PALETTE)]
-
-
-def _blueprint() -> rrb.Blueprint:
-    plots = rrb.Tabs(
-        rrb.TimeSeriesView(
-            origin="plots",
-            contents=["$origin/position/**", "$origin/reference/**"],
-            name="position / reference [m]",
-        ),
-        rrb.TimeSeriesView(origin="plots/rotor_speed_rpm", name="rotor speed [RPM]"),
-        rrb.TimeSeriesView(origin="plots/altitude_measured", name="measured altitude [m]"),
-        rrb.TimeSeriesView(origin="plots/separation_m", name="min separation [m]"),
-        rrb.TimeSeriesView(origin="plots/formation_error_m", name="formation error [m]"),
-        rrb.TimeSeriesView(origin="plots/drag_force_n", name="drag force [N]"),
-    )
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name="arena"),
-            rrb.Vertical(plots, rrb.TextLogView(origin="events", name="events"), row_shares=[3, 1]),
-            column_shares=[3, 2],
-        ),
-        rrb.TimePanel(timeline=TIMELINE),
-        collapse_panels=False,
-    )
-
-
-def _log_scene(rec: rr.RecordingStream, result: Result) -> None:
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    lines = [
-        f"# {result.scenario}",
-        f"- controller: `{result.controller}`",
-        f"- seed: {result.seed}",
-        f"- status: **{result.status}** {result.message}",
-        f"- simulated time: {result.sim_time_s:.3f} s, wall time: {result.wall_time_s:.3f} s",
-        f"- roles: {', '.join(result.roles)}",
-    ]
-    lines += [f"- {k}: {v}" for k, v in sorted(result.metrics.items()) if np.isscalar(v)]
-    rec.log("run", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN), static=True)
-
-    for k, obstacle in enumerate(result.obstacles):
-        rec.log(f"world/obstacles/{k}", _obstacle(obstacle), static=True)
-
-    p = result.trajectory.p_W.reshape(-1, 3)
-    xy = [p[np.isfinite(p).all(axis=1), :2]]
-    xy += [np.atleast_2d(np.asarray(o.center_m, dtype=float)[:2]) for o in result.obstacles]
-    xy_all = np.concatenate(xy) if sum(len(a) for a in xy) else np.zeros((1, 2))
-    lo, hi = xy_all.min(axis=0) - 1.0, xy_all.max(axis=0) + 1.0
-    rec.log(
-        "world/floor",
-        rr.Boxes3D(
-            centers=[[*(0.5 * (lo + hi)), -0.01]],
-            half_sizes=[[*(0.5 * (hi - lo)), 0.01]],
-            colors=[(200, 200, 200, 255)],
-            fill_mode=_SOLID,
-        ),
-        static=True,
-    )
-
-
-def _obstacle(obstacle: Obstacle) -> rr.Boxes3D | rr.Cylinders3D:
-    center = [list(map(float, obstacle.center_m))]
-    if obstacle.shape == "box":
-        half = [[0.5 * float(s) for s in obstacle.size_m]]
-        return rr.Boxes3D(
-            centers=center, half_sizes=half, colors=[_OBSTACLE_RGBA], fill_mode=_SOLID
-        )
-    if obstacle.shape == "cylinder":
-        radius, height = (float(s) for s in obstacle.size_m)
-        return rr.Cylinders3D(
-            centers=center,
-            radii=[radius],
-            lengths=[height],
-            colors=[_OBSTACLE_RGBA],
-            fill_mode=_SOLID,
-        )
-    raise ValueError(f"unknown obstacle shape {obstacle.shape!r}")
-
-
-def _log_drones(rec: rr.RecordingStream, result: Result) -> None:
-    tr = result.trajectory
-    t = np.asarray(tr.t_s, dtype=np.float64)
-    n_t = len(t)
-    half_arm, half_sec = 0.5 * ARM_LENGTH_M, 0.5 * ARM_SECTION_M
-    arms = rr.Boxes3D.from_fields(
-        half_sizes=[[half_arm, half_sec, half_sec], [half_sec, half_arm, half_sec]],
-        fill_mode=_SOLID,
-    )
-    rotors = rr.Ellipsoids3D.from_fields(
-        half_sizes=np.tile([ROTOR_RADIUS_M, ROTOR_RADIUS_M, 0.005], (4, 1)),
-        centers=ROTOR_CENTERS_B,
-    )
-    stride = max(1, math.ceil(n_t / MAX_TRAIL_POINTS))
-    trail_idx = np.unique(np.r_[np.arange(0, n_t, stride), n_t - 1]) if n_t else np.arange(0)
-    for i in range(tr.n_drones):
-        ent = f"world/drones/{i}"
-        rgb = _drone_rgb(i)
-        p = np.asarray(tr.p_W[:, i], dtype=np.float64)
-        q_xyzw = np.asarray(tr.q_WB[:, i], dtype=np.float64)[:, [1, 2, 3, 0]]  # MuJoCo is wxyz
-        ok = np.isfinite(p).all(axis=1) & np.isfinite(q_xyzw).all(axis=1)
-        rec.send_columns(
-            ent,
-            indexes=[_time(t[ok])],
-            columns=rr.Transform3D.columns(translation=p[ok], quaternion=q_xyzw[ok]),
-        )
-
-        # Shape is static; its colour is temporal and changes when the drone stops/restarts.
-        rec.log(f"{ent}/arms", arms, static=True)
-        rec.log(f"{ent}/rotors", rotors, static=True)
-        active = np.asarray(tr.active[:, i], dtype=bool)
-        if n_t:
-            change = np.r_[0, np.flatnonzero(active[1:] != active[:-1]) + 1]
-            colors = np.where(active[change, None], rgb, _INACTIVE_RGB).astype(np.uint8)
-            when = [_time(t[change])]
-            rec.send_columns(f"{ent}/arms", when, rr.Boxes3D.columns(colors=colors))
-            rec.send_columns(f"{ent}/rotors", when, rr.Ellipsoids3D.columns(colors=colors))
-
-        idx = trail_idx[ok[trail_idx]]
-        if len(idx):
-            sub_p = p[idx]
-            rec.log(
-                f"world/trails/{i}",
-                rr.LineStrips3D.from_fields(colors=[rgb], radii=[0.01]),
-                static=True,
-            )
-            rec.send_columns(
-                f"world/trails/{i}",
-                indexes=[_time(t[idx])],
-                columns=rr.LineStrips3D.columns(strips=[sub_p[: k + 1] for k in range(len(idx))]),
-            )
-
-        p_ref = np.asarray(tr.p_ref_W[:, i], dtype=np.float64)
-        keep = np.isfinite(p_ref).all(axis=1)
-        keep[1:] &= np.any(p_ref[1:] != p_ref[:-1], axis=1)  # only when the reference moves
-        rec.log(
-            f"world/references/{i}",
-            rr.Points3D.from_fields(colors=[rgb], radii=[0.04]),
-            static=True,
-        )
-        rec.send_columns(
-            f"world/references/{i}",
-            indexes=[_time(t[keep])],
-            columns=rr.Points3D.columns(positions=p_ref[keep]),
-        )
-
-
-def _log_plots(rec: rr.RecordingStream, result: Result) -> None:
-    tr = result.trajectory
-    time = [_time(tr.t_s)]
-    for i in range(min(tr.n_drones, MAX_PLOTTED_DRONES)):
-        series = [(f"position/{i}/{a}", tr.p_W[:, i, k], _AXIS_RGB[k]) for k, a in enumerate("xyz")]
-        series += [
-            (f"reference/{i}/{a}", tr.p_ref_W[:, i, k], _REF_RGB[k]) for k, a in enumerate("xyz")
-        ]
-        series += [
-            (f"rotor_speed_rpm/{i}/{r + 1}", tr.rotor_speed_rpm[:, i, r], _PALETTE[r])
-            for r in range(4)
-        ]
-        series.append((f"altitude_measured/{i}", tr.z_meas_m[:, i], _drone_rgb(i)))
-        for name, values, rgb in series:
-            path = f"plots/{name}"
-            rec.log(path, rr.SeriesLines(names=name, colors=[rgb]), static=True)
-            scalars = rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64))
-            rec.send_columns(path, indexes=time, columns=scalars)
-
-
-def _log_formation(rec: rr.RecordingStream, result: Result) -> None:
-    """Ideal slots, leader-follower links and the team's separation over time."""
-    tr = result.trajectory
-    T, N = tr.p_W.shape[:2]
-    if T == 0 or N < 2:
-        return
-    t = tr.t_s
-    step = max(1, T // MAX_LINK_ROWS)
-    rows = np.arange(0, T, step)
-    slots = tr.slot_W[rows].reshape(-1, 3)
-    rec.log("world/slots", rr.Points3D.from_fields(radii=0.25, colors=[[255, 255, 255]]),
-            static=True)
-    rec.send_columns("world/slots", indexes=[_time(t[rows])],
-                     columns=rr.Points3D.columns(positions=slots).partition([N] * len(rows)))
-    strips, lengths = [], []
-    for k in rows:
-        lead = int(tr.leader[k])
-        mates = [j for j in range(N) if j != lead and tr.active[k, j]]
-        strips.extend([np.stack([tr.p_W[k, lead], tr.p_W[k, j]]) for j in mates])
-        lengths.append(len(mates))
-    rec.log("world/links", rr.LineStrips3D.from_fields(radii=0.03, colors=[[120, 200, 255]]),
-            static=True)
-    rec.send_columns("world/links", indexes=[_time(t[rows])],
-                     columns=rr.LineStrips3D.columns(strips=strips).partition(lengths))
-    iu = np.triu_indices(N, 1)
-    d = np.linalg.norm(tr.p_W[:, :, None] - tr.p_W[:, None], axis=-1)[:, iu[0], iu[1]]
-    both = tr.active[:, iu[0]] & tr.active[:, iu[1]]
-    sep = np.where(both, d, np.inf).min(axis=1)
-    sep = np.where(np.isfinite(sep), sep, np.nan)
-    rec.log("plots/separation_m", rr.SeriesLines(names="min separation"), static=True)
-    rec.send_columns("plots/separation_m", indexes=[_time(t)],
-                     columns=rr.Scalars.columns(scalars=sep))
-    form = np.linalg.norm(tr.p_W - tr.slot_W, axis=2)
-    for i in range(min(N, MAX_PLOTTED_DRONES)):
-        path = f"plots/formation_error_m/{i}"
-        rec.log(path, rr.SeriesLines(names=f"drone {i}", colors=[_drone_rgb(i)]), static=True)
-        rec.send_columns(path, indexes=[_time(t)],
-                         columns=rr.Scalars.columns(scalars=form[:, i]))
-
-
-def _log_avoidance(rec: rr.RecordingStream, result: Result) -> None:
-    """Sensed ray hits, the leader's safety zone and each planned half circle."""
-    tr = result.trajectory
-    sensed = result.sensed
-    if sensed:
-        times = np.array([s[0] for s in sensed])
-        pts = [np.asarray(s[1], dtype=float) for s in sensed]
-        rec.log("world/sensed", rr.Points3D.from_fields(radii=0.15, colors=[[255, 200, 0]]),
-                static=True)
-        rec.send_columns("world/sensed", indexes=[_time(times)],
-                         columns=rr.Points3D.columns(positions=np.concatenate(pts)).partition(
-                             [len(p) for p in pts]))
-    zone = result.zone_radius_m
-    if zone and len(tr.t_s) and result.obstacles:
-        rows = np.arange(0, len(tr.t_s), max(1, len(tr.t_s) // MAX_LINK_ROWS))
-        ang = np.linspace(0.0, 2.0 * np.pi, 49)
-        ring = np.column_stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)]) * zone
-        lead_p = tr.p_W[rows, tr.leader[rows]]
-        rec.log("world/safety_zone", rr.LineStrips3D.from_fields(radii=0.05,
-                                                                 colors=[[255, 120, 0]]),
-                static=True)
-        rec.send_columns("world/safety_zone", indexes=[_time(tr.t_s[rows])],
-                         columns=rr.LineStrips3D.columns(strips=[ring + p for p in lead_p]))
-    for k, det in enumerate(result.detours):
-        c, r, side = np.asarray(det["center_m"]), det["radius_m"], det["side"]
-        d = np.asarray(det.get("direction", [1.0, 0.0]))
-        n = np.array([-d[1], d[0]])
-        th = np.linspace(det["theta_start"], det["theta_end"], 60)
-        arc = c + r * (-np.cos(th)[:, None] * d + side * np.sin(th)[:, None] * n)
-        z = float(tr.p_W[0, 0, 2]) if len(tr.t_s) else 0.0
-        z = float(np.median(tr.p_ref_W[:, 0, 2])) if len(tr.t_s) else z
-        rec.log(f"world/manoeuvres/{k}",
-                rr.LineStrips3D([np.column_stack([arc, np.full(len(arc), z)])], radii=0.1,
-                                colors=[[255, 60, 160]]), static=True)
-
-
-def _log_wind(rec: rr.RecordingStream, result: Result) -> None:
-    """Wind vectors at the drones and the drag force time series (only when there is wind)."""
-    tr = result.trajectory
-    if len(tr.t_s) == 0 or not np.any(tr.wind_W):
-        return
-    T, N = tr.p_W.shape[:2]
-    rows = np.arange(0, T, max(1, T // MAX_LINK_ROWS))
-    rec.log("world/wind", rr.Arrows3D.from_fields(colors=[[90, 160, 255]], radii=0.04),
-            static=True)
-    rec.send_columns("world/wind", indexes=[_time(tr.t_s[rows])],
-                     columns=rr.Arrows3D.columns(
-                         origins=tr.p_W[rows].reshape(-1, 3),
-                         vectors=0.5 * tr.wind_W[rows].reshape(-1, 3)).partition(
-                             [N] * len(rows)))
-    for i in range(min(N, MAX_PLOTTED_DRONES)):
-        for k, a in enumerate("xyz"):
-            for name, values in ((f"wind_mps/{i}/{a}", tr.wind_W[:, i, k]),
-                                 (f"drag_force_n/{i}/{a}", tr.drag_W[:, i, k])):
-                path = f"plots/{name}"
-                rec.log(path, rr.SeriesLines(names=name, colors=[_AXIS_RGB[k]]), static=True)
-                rec.send_columns(path, indexes=[_time(tr.t_s)],
-                                 columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
-
-
-def _log_events(rec: rr.RecordingStream, result: Result) -> None:
-    rows: list[tuple[float, str, str]] = []
-    for e in result.events:
-        who = "team" if e.drone is None else f"drone {e.drone}"
-        level = "WARN" if e.kind in WARN_KINDS else "INFO"
-        rows.append((float(e.t_s), level, f"[{e.kind}] {who}: {e.message}"))
-    tr = result.trajectory
-    active = np.asarray(tr.active, dtype=bool)
-    for i in range(tr.n_drones):
-        for j in np.flatnonzero(active[1:, i] != active[:-1, i]) + 1:
-            state = "restarted (active)" if active[j, i] else "stopped (inactive)"
-            rows.append((float(tr.t_s[j]), "WARN", f"[inactive] drone {i}: motors {state}"))
-        if len(active) and not active[0, i]:
-            rows.append((float(tr.t_s[0]), "WARN", f"[inactive] drone {i}: inactive at start"))
-    if not rows:
-        return
-    rows.sort(key=lambda row: row[0])
-    rec.send_columns(
-        "events",
-        indexes=[_time(np.array([row[0] for row in rows]))],
-        columns=rr.TextLog.columns(text=[row[2] for row in rows], level=[row[1] for row in rows]),
-    )
+        for a in range(0, T, REPLAY_BLOCK):
+            block = Trajectory(**{f.name: getattr(tr, f.name)[a:a + REPLAY_BLOCK]
+                                  for f in dataclasses.fields(tr)})
+            active = np.asarray(block.active, dtype=bool)
+            rec.write(block, a, separation_per_sample(block.p_W, active),
+                      np.linalg.norm(block.p_W - block.slot_W, axis=2))
+        rec.sensed(result.sensed)
+    except Exception:
+        rec.abort()
+        raise
+    rec.finish(result)
+    return pathlib.Path(path)

@@ -18,8 +18,8 @@ import numpy as np
 
 from mjquad.state import Event, Obstacle
 
-#: Run outcomes, as written to the metrics JSON.
-STATUSES = ("completed", "collision", "crashed", "diverged", "blocked")
+#: Run outcomes, as written to the metrics JSON (``interrupted``: stopped by SIGINT/SIGTERM).
+STATUSES = ("completed", "collision", "crashed", "diverged", "blocked", "interrupted")
 
 
 @dataclass(frozen=True)
@@ -119,7 +119,11 @@ class Result:
         detours: Planned half-circle rescue manoeuvres (final plans), JSON-like dicts.
         sensed: Obstacle-sensor hits: (t_s, (k, 3) points in m) per scan that hit something.
         counters: Named counts, e.g. rotor command saturations.
-        metrics: Filled by :func:`mjquad.io.metrics.attach`.
+        metrics: Filled by :func:`mjquad.io.metrics.attach` (or, for a streamed run, by
+            accumulators fed every control step).
+        sample_stride: The trajectory holds every ``sample_stride``-th control step (1: all
+            of them). A long streamed run keeps a decimated trajectory in bounded memory; its
+            metrics were accumulated at the full control rate.
     """
 
     scenario: str
@@ -144,6 +148,7 @@ class Result:
     sensed: tuple[tuple[float, np.ndarray], ...] = ()
     counters: dict[str, int] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
+    sample_stride: int = 1
 
     @property
     def sim_time_s(self) -> float:

@@ -40,6 +40,9 @@ from mjquad.io.schema import load as load_schema
 from mjquad.resources import scenario_dir
 from mjquad.state import Obstacle
 
+#: Longest simulated time a scenario may ask for, s (one day).
+MAX_DURATION_S = 86400.0
+
 
 class ScenarioError(ValueError):
     """A scenario file is unreadable or invalid; ``str(err)`` is the one-line message."""
@@ -83,6 +86,9 @@ class Physics:
     body_drag: bool = key(True, check=boolean, doc="Model the body's translational drag")
     rotor_inertia: bool = key(True, check=boolean,
                               doc="Model the rotors' gyroscopic and reaction torques")
+    record_rate_hz: float = key(25.0, check=positive, unit="Hz",
+                                doc="Rate of poses and time series in the .rrd recording, at "
+                                "most the control rate (events are exact)")
 
 
 @document
@@ -219,7 +225,8 @@ class Scenario:
 
     name: str = key(check=text, doc="Name of the run (default: the file's stem)")
     description: str = key("", check=text, doc="One sentence on what the scenario shows")
-    duration_s: float = key(20.0, check=positive, unit="s", doc="Simulated time")
+    duration_s: float = key(20.0, check=positive, unit="s",
+                            doc="Simulated time, at most one day (86400 s)")
     seed: int = key(0, check=index, doc="Seed of every random draw (noise, radio, wind)")
     physics: Physics = section(Physics, doc="Stepping and modelled effects")
     controller: ControllerCfg = section(ControllerCfg, doc="Controller and gains")
@@ -290,7 +297,13 @@ def _rules(sc: Scenario, raw: dict[str, Any]) -> None:
             raise SchemaError(f"obstacles[{k}].size_m", raw["obstacles"][k]["size_m"],
                               f"a {ob.shape} needs {want} sizes "
                               f"({'x, y, z extents' if want == 3 else 'radius, height'})")
+    if sc.duration_s > MAX_DURATION_S:
+        raise SchemaError("duration_s", raw.get("duration_s", sc.duration_s),
+                          f"must be <= {MAX_DURATION_S:.0f} s (one day of simulated time)")
     ph = sc.physics
+    if ph.record_rate_hz > 1.0 / ph.control_timestep_s * (1 + 1e-9):
+        raise SchemaError("physics.record_rate_hz", ph.record_rate_hz, "must be <= the control "
+                          f"rate 1 / physics.control_timestep_s = {1 / ph.control_timestep_s:g} Hz")
     if ph.timestep_s > 0.01:
         raise SchemaError("physics.timestep_s", ph.timestep_s,
                           "must be <= 0.01 s for the rotor dynamics")
@@ -346,9 +359,8 @@ def _rules(sc: Scenario, raw: dict[str, Any]) -> None:
             fm.slots(t.formation, t.size, 1.0)
         except fm.FormationError as e:
             raise SchemaError("team.formation", t.formation, str(e)) from None
-    if sc.safety.min_separation_m >= t.spacing_m:
-        raise SchemaError("safety.min_separation_m", sc.safety.min_separation_m,
-                          f"must be below team.spacing_m = {t.spacing_m}")
+    if t.size > 1:
+        _spacing_rule(sc)
     if sc.mission.speed_mps >= sc.safety.max_speed_mps:
         raise SchemaError("mission.speed_mps", sc.mission.speed_mps,
                           f"must be below safety.max_speed_mps = {sc.safety.max_speed_mps} "
@@ -359,3 +371,54 @@ def _rules(sc: Scenario, raw: dict[str, Any]) -> None:
     if sc.wind.kind != "none" and sc.wind.speed_mps == 0:
         raise SchemaError("wind.speed_mps", sc.wind.speed_mps,
                           f"must be > 0 for wind.kind = {sc.wind.kind!r}")
+
+
+def _spacing_rule(sc: Scenario) -> None:
+    """Slots no closer than the smallest spacing the formation logic flies safely.
+
+    That spacing is the closest two drones may come (``safety.min_separation_m``, or two
+    hull radii if larger) plus the relative tracking allowance of
+    :func:`mjquad.team.formation.min_spacing_m`; transitions keep the references that far
+    apart, so the drones stay outside ``min_separation_m``.
+
+    Raises:
+        SchemaError: naming ``team.spacing_m`` or ``team.offsets_m`` and the smallest spacing.
+    """
+    from mjquad.team import formation as fm
+
+    t, limit, lag = sc.team, sc.safety.min_separation_m, sc.comms.latency_s
+    hull = hull_radius_m()
+    least = fm.min_spacing_m(max(limit, 2.0 * hull), lag, sc.mission.speed_mps)
+    radio = f" and {2 * lag * sc.mission.speed_mps:.2f} m for comms.latency_s" if lag else ""
+    why = (f"the smallest spacing flown safely is {least:.2f} m (safety.min_separation_m = "
+           f"{limit:g} m, or two hull radii = {2.0 * hull:.2f} m if larger, plus a "
+           f"{fm.TRACKING_ALLOWANCE_M:g} m tracking allowance{radio})")
+    if t.spacing_m < least - 1e-9:
+        raise SchemaError("team.spacing_m", t.spacing_m, f"is too tight: {why}")
+    if t.formation == "custom" and len(t.offsets_m) == t.size:
+        import numpy as np
+
+        closest = fm.min_distance(np.array(t.offsets_m, dtype=float))
+        if closest < least - 1e-9:
+            raise SchemaError("team.offsets_m", [list(o) for o in t.offsets_m],
+                              f"puts two slots {closest:.2f} m apart: {why}")
+
+
+def hull_radius_m() -> float:
+    """Horizontal reach of the shipped vehicle's collision geoms about its CoM, m: each geom's
+    bounding sphere (right for any attitude), read from the MJCF once."""
+    global _HULL_RADIUS_M
+    if _HULL_RADIUS_M is None:
+        import mujoco
+
+        from mjquad.resources import os4_model_path
+
+        model = mujoco.MjModel.from_xml_path(str(os4_model_path()))
+        _HULL_RADIUS_M = max((math.hypot(*model.geom_pos[g, :2]) + float(model.geom_rbound[g])
+                              for g in range(model.ngeom)
+                              if model.geom_contype[g] or model.geom_conaffinity[g]),
+                             default=0.0)
+    return _HULL_RADIUS_M
+
+
+_HULL_RADIUS_M: float | None = None
