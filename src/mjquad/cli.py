@@ -60,6 +60,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="paper: 200 simplex evaluations, population 200, 800 generations")
     t.add_argument("--gains", default="default", help="preset or file to start from")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--workers", type=int, default=1, help="processes that fly each generation "
+                   "(the result is the same for any number)")
     t.add_argument("--out", type=Path, help="gain file to write "
                    "(default runs/<controller>_tuned_<loop>.toml)")
     t.add_argument("--quiet", action="store_true", help="no progress output")
@@ -234,7 +236,9 @@ def _tune(args: argparse.Namespace) -> int:
         base = gains_mod.load(args.controller, args.gains)
         out = args.out or Path("runs") / f"{args.controller}_tuned_{args.loop}.toml"
         _check_writable(out, "--out")
-        ev = tuning.Evaluator(args.controller, args.loop, base)
+        if args.workers < 1:
+            raise ValueError(f"--workers = {args.workers}: must be an integer >= 1")
+        ev = tuning.Evaluator(args.controller, args.loop, base, workers=args.workers)
         before_metrics = ev.step_metrics(base)
         t0 = time.perf_counter()
 
@@ -254,6 +258,7 @@ def _tune(args: argparse.Namespace) -> int:
               f"{b['generations']} generations); Ctrl-C keeps the best gains so far", flush=True)
         res = tuning.tune(ev, budget=args.budget, seed=args.seed,
                           progress=None if args.quiet else progress, stop=signals.requested)
+        ev.close()
         wall = time.perf_counter() - t0
         if res.interrupted:
             print("\ninterrupted: keeping the best gains so far")
