@@ -36,7 +36,7 @@ import numpy as np
 from mjquad import sim
 from mjquad.io import scenario
 from mjquad.io.log import TrajectoryLog
-from mjquad.team.reference import ReferenceSource
+from mjquad.team.reference import ReferenceSource, WrappedReference
 
 PHASES = ("physics", "substep", "control", "guidance", "logging", "other")
 
@@ -57,36 +57,17 @@ class Timers:
         return timed
 
 
-class TimedReference(ReferenceSource):
+class TimedReference(WrappedReference):
     """Delegates every role method to the real reference source, timing the per-step ones."""
 
     def __init__(self, inner: ReferenceSource, timers: Timers) -> None:
-        self.inner = inner
+        super().__init__(inner)
         self.call = timers.wrap("guidance", inner.__call__)
         self.sense = timers.wrap("guidance", inner.sense)
         self.telemetry = timers.wrap("guidance", inner.telemetry)
 
-    def reset(self, rng, state) -> None:
-        self.inner.reset(rng, state)
-
     def __call__(self, t_s, state, active):
         return self.call(t_s, state, active)
-
-    @property
-    def events(self):
-        return self.inner.events
-
-    @property
-    def status(self) -> str:
-        return self.inner.status
-
-    @property
-    def message(self) -> str:
-        return self.inner.message
-
-    @property
-    def detours(self) -> list[dict]:
-        return self.inner.detours
 
 
 def scenario_for(n: int, duration_s: float, dt: float, control_dt: float,

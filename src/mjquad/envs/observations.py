@@ -22,8 +22,8 @@ import numpy as np
 
 from mjquad.control.base import wrap_angle
 from mjquad.physics.sensors import MeasurementSensor
-from mjquad.state import Event, Measurement, Reference, TeamState
-from mjquad.team.reference import ReferenceSource
+from mjquad.state import Measurement, Reference, TeamState
+from mjquad.team.reference import ReferenceSource, WrappedReference
 
 #: One drone's observation: (name, width, bound). Bounds are symmetric except the rotor speeds.
 FIELDS: tuple[tuple[str, int, float], ...] = (
@@ -114,7 +114,7 @@ class ObservedSensors(MeasurementSensor):
         return self.pending
 
 
-class RecordedReference(ReferenceSource):
+class RecordedReference(WrappedReference):
     """Wraps a reference source and keeps the references it issued last.
 
     Args:
@@ -125,7 +125,7 @@ class RecordedReference(ReferenceSource):
     """
 
     def __init__(self, inner: ReferenceSource, altitude_m: float, yaw_rad: float) -> None:
-        self.inner = inner
+        super().__init__(inner)
         self.altitude_m = float(altitude_m)
         self.yaw_rad = float(yaw_rad)
         self.last: Reference | None = None
@@ -139,25 +139,3 @@ class RecordedReference(ReferenceSource):
     def __call__(self, t_s: float, state: TeamState, active: np.ndarray) -> Reference:
         self.last = self.inner(t_s, state, active)
         return self.last
-
-    def sense(self, hits: list[np.ndarray]) -> None:
-        self.inner.sense(hits)
-
-    @property
-    def events(self) -> list[Event]:
-        return self.inner.events
-
-    def telemetry(self) -> dict[str, np.ndarray]:
-        return self.inner.telemetry()
-
-    @property
-    def status(self) -> str:
-        return self.inner.status
-
-    @property
-    def message(self) -> str:
-        return self.inner.message
-
-    @property
-    def detours(self) -> list[dict]:
-        return self.inner.detours

@@ -71,3 +71,43 @@ class FixedReference(ReferenceSource):
     def hold(cls, p_W: np.ndarray, yaw_rad: np.ndarray | None = None) -> FixedReference:
         """Hold positions ``p_W`` (N, 3) m at yaw ``yaw_rad`` (N,) rad (default 0)."""
         return cls(Reference.hold(p_W, yaw_rad))
+
+
+class WrappedReference(ReferenceSource):
+    """A reference source that delegates every role method to ``inner``; subclasses override
+    what they observe or change (e.g. record the last references, or time the calls).
+
+    Args:
+        inner: The wrapped source.
+    """
+
+    def __init__(self, inner: ReferenceSource) -> None:
+        self.inner = inner
+
+    def reset(self, rng: np.random.Generator, state: TeamState) -> None:
+        self.inner.reset(rng, state)
+
+    def __call__(self, t_s: float, state: TeamState, active: np.ndarray) -> Reference:
+        return self.inner(t_s, state, active)
+
+    def sense(self, hits: list[np.ndarray]) -> None:
+        self.inner.sense(hits)
+
+    @property
+    def events(self) -> list[Event]:
+        return self.inner.events
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        return self.inner.telemetry()
+
+    @property
+    def status(self) -> str:
+        return self.inner.status
+
+    @property
+    def message(self) -> str:
+        return self.inner.message
+
+    @property
+    def detours(self) -> list[dict]:
+        return self.inner.detours
