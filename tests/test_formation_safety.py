@@ -31,9 +31,13 @@ SLOT_PEAK_MPS = 0.8 * (MAX_SPEED_MPS - SPEED_MPS)  # the transitions' speed budg
 SLOT_ACCEL_MPS2 = 0.25  # leader_follower.SLOT_ACCEL_MPS2
 
 
-def smallest_spacing_m() -> float:
-    """The smallest spacing the loader accepts with the default safety limits, m."""
-    return fm.min_spacing_m(max(MIN_SEP_M, 2.0 * scenario.hull_radius_m()))
+CONTROL_DT_S = 0.01  # the default control (and guidance) period
+
+
+def smallest_spacing_m(guidance_dt_s: float = CONTROL_DT_S) -> float:
+    """The smallest spacing the loader accepts with the default limits, speed and radio, m."""
+    return fm.min_spacing_m(max(MIN_SEP_M, 2.0 * scenario.hull_radius_m()), guidance_dt_s,
+                            SPEED_MPS)
 
 
 # ------------------------------------------------------------------------------ loader
@@ -45,8 +49,10 @@ def _team(spacing_m, size=5, **extra):
 
 def test_loader_names_the_smallest_spacing_it_accepts():
     least = smallest_spacing_m()
-    # The rule is the separation limit plus the tracking allowance (the hull is smaller).
-    assert least == pytest.approx(MIN_SEP_M + fm.TRACKING_ALLOWANCE_M, abs=1e-12)
+    # The separation limit (the hull is smaller), the tracking allowance, and the leader's
+    # reference extrapolated over one control step at a corner (twice the speed).
+    assert least == pytest.approx(MIN_SEP_M + fm.TRACKING_ALLOWANCE_M
+                                  + 2 * SPEED_MPS * CONTROL_DT_S, abs=1e-12)
     scenario.from_dict(_team(least))  # accepted
     with pytest.raises(scenario.ScenarioError) as err:
         scenario.from_dict(_team(least - 0.01), source="tight.toml")
@@ -55,17 +61,17 @@ def test_loader_names_the_smallest_spacing_it_accepts():
     assert f"{least:.2f} m" in msg and "\n" not in msg
     # It moves with the separation limit.
     raw = {**_team(3.0), "safety": {"min_separation_m": 2.6}}
-    with pytest.raises(scenario.ScenarioError, match=r"team.spacing_m = 3.0: .* 3\.10 m"):
+    with pytest.raises(scenario.ScenarioError, match=r"team.spacing_m = 3.0: .* 3\.39 m"):
         scenario.from_dict(raw)
 
 
 def test_the_radio_latency_widens_the_smallest_spacing():
     """A follower extrapolates the leader's reference over the message's age; at a corner the
-    mission's velocity turns by up to twice its speed, so 0.1 s at 2 m/s adds 0.4 m."""
-    raw = {**_team(2.8), "comms": {"latency_s": 0.1}, "mission": {"speed_mps": 2.0}}
-    with pytest.raises(scenario.ScenarioError, match=r"2\.90 m .* 0\.40 m for comms.latency_s"):
+    mission's velocity turns by up to twice its speed: 0.1 s latency + 0.01 s at 2 m/s."""
+    raw = {**_team(3.1), "comms": {"latency_s": 0.1}, "mission": {"speed_mps": 2.0}}
+    with pytest.raises(scenario.ScenarioError, match=r"3\.19 m .* 0\.44 m for the 0\.11 s age"):
         scenario.from_dict(raw)
-    raw["team"]["spacing_m"] = 2.9
+    raw["team"]["spacing_m"] = 3.19
     scenario.from_dict(raw)
 
 
@@ -79,7 +85,8 @@ def test_a_small_separation_limit_is_bounded_below_by_the_hull():
     hull = scenario.hull_radius_m()
     assert 0.38 <= hull < 0.39  # the OS4's hull cylinder (radius 0.38 m), bounding sphere
     raw = {**_team(1.0), "safety": {"min_separation_m": 0.3}}
-    with pytest.raises(scenario.ScenarioError, match=f"{fm.min_spacing_m(2 * hull):.2f} m"):
+    least = fm.min_spacing_m(2 * hull, CONTROL_DT_S, SPEED_MPS)
+    with pytest.raises(scenario.ScenarioError, match=f"{least:.2f} m"):
         scenario.from_dict(raw)
 
 
@@ -234,10 +241,10 @@ def test_separation_acts_only_inside_the_guard_distance():
 
     for spacing, min_sep in ((3.0, 2.0), (10.0, 2.0), (5.0, 4.0)):
         plan = Plan("line", spacing, separation_m=2 * min_sep)
-        lf = LeaderFollower(Mission(start_m=(0, 0), altitude_m=5.0), plan, 3, 0, LinkConfig(),
-                            0.01)
+        lf = LeaderFollower(Mission(start_m=(0, 0), altitude_m=5.0, speed_mps=SPEED_MPS), plan,
+                            3, 0, LinkConfig(), CONTROL_DT_S)
         assert plan.floor_m == max(min_sep, 2 * plan.hull_radius_m)
-        assert lf.guard_m == min(spacing, fm.min_spacing_m(plan.floor_m))
+        assert lf.guard_m == min(spacing, fm.min_spacing_m(plan.floor_m, CONTROL_DT_S, SPEED_MPS))
         assert lf.r_sep <= lf.guard_m
         assert lf.r_sep > plan.floor_m  # it still acts before the limit is reached
 
@@ -416,24 +423,26 @@ def test_references_keep_the_guard_distance_through_reconfigurations_and_failure
     re-anchoring, the turn) with perfect tracking: running members' references never come
     closer than the guard distance, and the formation frame turns within its limits."""
     rng = np.random.default_rng(7)
+    dt, least = 0.05, smallest_spacing_m(0.05)
     for _ in range(6):
-        raw = make_case(rng, n=int(rng.integers(2, 9)), spacing=float(rng.uniform(2.5, 4.0)))
+        raw = make_case(rng, n=int(rng.integers(2, 9)), spacing=float(rng.uniform(least, 4.5)))
         if raw["duration_s"] > 90.0:
             continue
-        refs, running, lf, heading = fly_references(raw)
+        refs, running, lf, heading = fly_references(raw, dt)
         n = refs.shape[1]
         i, j = np.triu_indices(n, 1)
         d = np.linalg.norm(refs[:, i] - refs[:, j], axis=-1)
         both = running[:, i] & running[:, j]
-        guard = lf.guard_m
-        # The carrots follow the aims through one Euler step of 0.05 s: < 1 cm here.
-        assert d[both].min() >= guard - 0.01, raw["name"]
-        rate = np.diff(heading) / 0.05
+        # The guard's message-age term is what a corner costs: the followers extrapolate the
+        # leader's one-step-old reference straight on (+ 1 cm for the carrots' Euler steps).
+        assert d[both].min() >= lf.guard_m - 2 * SPEED_MPS * dt - 0.01, raw["name"]
+        assert d[both].min() >= lf.plan.floor_m + fm.TRACKING_ALLOWANCE_M - 0.01
+        rate = np.diff(heading) / dt
         assert np.abs(rate).max() <= lf.plan.turn_rate_radps + 1e-9
         # Angular acceleration within a_slot / reach (reach >= 1 m), but for the last step
         # onto the course, which may take up to one more step's worth.
-        alpha = np.abs(np.diff(rate)) / 0.05
-        landing = np.abs(rate[1:]) <= lf.a_slot * 0.05 + 1e-12  # rates of the last quantum
+        alpha = np.abs(np.diff(rate)) / dt
+        landing = np.abs(rate[1:]) <= lf.a_slot * dt + 1e-12  # rates of the last quantum
         assert alpha[~landing].max() <= lf.a_slot + 1e-6
         assert alpha.max() <= 2 * lf.a_slot + 1e-6
         assert abs(heading[-1] - np.pi / 2 * np.sign(raw["mission"]["waypoints_m"][1][1])) \

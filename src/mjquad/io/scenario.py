@@ -386,13 +386,14 @@ def _spacing_rule(sc: Scenario) -> None:
     """
     from mjquad.team import formation as fm
 
-    t, limit, lag = sc.team, sc.safety.min_separation_m, sc.comms.latency_s
+    t, limit, speed = sc.team, sc.safety.min_separation_m, sc.mission.speed_mps
+    age = sc.comms.latency_s + (sc.physics.guidance_timestep_s or sc.physics.control_timestep_s)
     hull = hull_radius_m()
-    least = fm.min_spacing_m(max(limit, 2.0 * hull), lag, sc.mission.speed_mps)
-    radio = f" and {2 * lag * sc.mission.speed_mps:.2f} m for comms.latency_s" if lag else ""
+    least = fm.min_spacing_m(max(limit, 2.0 * hull), age, speed)
     why = (f"the smallest spacing flown safely is {least:.2f} m (safety.min_separation_m = "
            f"{limit:g} m, or two hull radii = {2.0 * hull:.2f} m if larger, plus a "
-           f"{fm.TRACKING_ALLOWANCE_M:g} m tracking allowance{radio})")
+           f"{fm.TRACKING_ALLOWANCE_M:g} m tracking allowance and {2 * age * speed:.2f} m for "
+           f"the {age:g} s age of the leader's messages at mission.speed_mps = {speed:g})")
     if t.spacing_m < least - 1e-9:
         raise SchemaError("team.spacing_m", t.spacing_m, f"is too tight: {why}")
     if t.formation == "custom" and len(t.offsets_m) == t.size:

@@ -368,20 +368,22 @@ def min_jerk(s: np.ndarray | float) -> np.ndarray:
 
 
 #: Relative tracking allowance: how much closer two drones may come than their references, m.
-#: Measured: at most 0.29 m between references less than 3 m apart, over 360 sampled missions
-#: (every shape, 2-25 drones, both controllers, a turn, a reconfiguration and a failure).
-TRACKING_ALLOWANCE_M = 0.5
+#: Measured: at most 0.37 m for references less than 3 m apart, over 360 sampled missions (every
+#: shape, 2-25 drones, both controllers, a turn, a reconfiguration and a failure; the worst at
+#: the mission's end, where its reference stops dead); twice that, rounded.
+TRACKING_ALLOWANCE_M = 0.75
 
 
-def min_spacing_m(floor_m: float, latency_s: float = 0.0, speed_mps: float = 0.0) -> float:
+def min_spacing_m(floor_m: float, message_age_s: float = 0.0, speed_mps: float = 0.0) -> float:
     """Smallest spacing whose formations stay safe, m: the closest the drones may come, plus
-    the tracking allowance, plus what the radio's latency adds (a follower extrapolates the
-    leader's reference over the message's age, and at a corner the mission's velocity may
-    turn by up to twice its speed).
+    the tracking allowance, plus what the radio's message age adds (a follower extrapolates the
+    leader's reference over the age of its last message, and at a corner the mission's
+    velocity may turn by up to twice its speed).
 
     Args:
         floor_m: The larger of ``safety.min_separation_m`` and two hull radii, m.
-        latency_s: The radio's latency, s.
+        message_age_s: Age of the leader's message a follower uses: the radio's latency plus
+            one guidance period, s.
         speed_mps: The mission's cruise speed, m/s.
     """
-    return floor_m + TRACKING_ALLOWANCE_M + 2.0 * speed_mps * latency_s
+    return floor_m + TRACKING_ALLOWANCE_M + 2.0 * speed_mps * message_age_s

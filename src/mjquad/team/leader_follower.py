@@ -69,8 +69,8 @@ class LeaderFollower(ReferenceSource):
         self.k_pull = 1.0  # 1/s, the carrot's pull towards its aim
         # No two slots come closer than the guard distance (the loader's smallest spacing), and
         # the Reynolds separation acts only inside it: never against the formation itself.
-        self.guard_m = min(plan.spacing_m, fm.min_spacing_m(plan.floor_m, link.latency_s,
-                                                            mission.speed))
+        self.guard_m = min(plan.spacing_m, fm.min_spacing_m(
+            plan.floor_m, link.latency_s + control_dt_s, mission.speed))
         self.r_sep = min(self.plan.separation_m, self.guard_m)
         self.k_sep = SEPARATION_GAIN_PER_S
         self.a_slot = SLOT_ACCEL_MPS2
