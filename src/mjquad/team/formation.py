@@ -368,7 +368,7 @@ def min_jerk(s: np.ndarray | float) -> np.ndarray:
 
 
 #: Relative tracking allowance: how much closer two drones may come than their references, m.
-#: Measured: at most 0.37 m for references less than 3 m apart, over 360 sampled missions (every
+#: Measured: at most 0.37 m for references less than 3 m apart, over 440 sampled missions (every
 #: shape, 2-25 drones, both controllers, a turn, a reconfiguration and a failure; the worst at
 #: the mission's end, where its reference stops dead); twice that, rounded.
 TRACKING_ALLOWANCE_M = 0.75
