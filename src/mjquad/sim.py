@@ -200,6 +200,9 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
         task, time_limit=sc.duration_s - 0.5 * sc.physics.control_timestep_s,
         random_state=seed, raise_exception_on_physics_error=True,
         strip_singleton_obs_buffer_dim=True,
+        # The task never edits the MJCF per episode: compile once here, not at every reset
+        # (for 100 drones a recompile is half a second of writing the tree out as XML).
+        recompile_mjcf_every_episode=False,
     )
     return Built(sc, kind, env, task, arena, built_parts, episode, route, mission, offsets,
                  hull)

@@ -72,6 +72,8 @@ class TeamTask(composer.Task):
         self._arena = arena
         self.set_timesteps(control_timestep=control_timestep_s,
                            physics_timestep=arena.mjcf_model.option.timestep)
+        #: The control period composer steps by, s (cached: the property is recomputed per call).
+        self.cdt = float(self.control_timestep)
         self.n = len(arena.drones)
         episode.check(self.n)
         if not crash_speed_mps > 0:
@@ -191,7 +193,7 @@ class TeamTask(composer.Task):
         state = self.view.state(physics)
         self._check_finite(t, state)
         meas = parts.sensors.measure(state, self.rotors.speed_rpm)
-        parts.wind.step(self.control_timestep, state.v_W)
+        parts.wind.step(self.cdt, state.v_W)
         if parts.obstacle_sensor.due():
             hits = parts.obstacle_sensor.scan(physics, state.p_W, self.view.body_ids,
                                               self.active)
@@ -212,7 +214,7 @@ class TeamTask(composer.Task):
         self._steps += 1
         self._ref = ref
         if parts.controller is not None:
-            u = parts.controller.compute(meas, ref, self.control_timestep)
+            u = parts.controller.compute(meas, ref, self.cdt)
             cmd = self.mixer.speeds_from_u(u, active=self.active)
             # The mixer clamps to the rotors' range before the inverse thrust map: count there
             # the rotor commands the rotors cannot give (the bank's clipping never sees them),

@@ -5,6 +5,7 @@ links, the leader's safety zone, wind arrows, and the team centroid the 3-D eye 
 from __future__ import annotations
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 
 from mjquad.io.result import Trajectory
@@ -12,6 +13,9 @@ from mjquad.io.scene import time_column
 
 #: Vertices of the safety-zone ring.
 RING_VERTICES = 49
+#: rerun's Arrow type of a batch of ``LineStrip3D`` (list of non-null float32 3-vectors).
+STRIP_TYPE = pa.list_(pa.field("item", pa.list_(pa.field("item", pa.float32(), nullable=False),
+                                                3), nullable=False))
 
 
 class Trails:
@@ -20,25 +24,45 @@ class Trails:
 
     def __init__(self, n: int) -> None:
         self.vertices: list[list[np.ndarray]] = [[] for _ in range(n)]
-        self.pending: list[list[tuple[float, np.ndarray]]] = [[] for _ in range(n)]
+        #: Per drone, the (time, vertex count) of each strip not sent yet.
+        self.pending: list[list[tuple[float, int]]] = [[] for _ in range(n)]
 
     def add(self, i: int, t_s: np.ndarray, p_W: np.ndarray, ok: np.ndarray) -> None:
         """Adds drone i's vertices p_W (k, 3) at times t_s (k,) where ``ok`` (k,)."""
+        verts, pending = self.vertices[i], self.pending[i]
         for tk, pk in zip(t_s[ok], p_W[ok], strict=True):
-            self.vertices[i].append(pk)
-            self.pending[i].append((float(tk), np.array(self.vertices[i])))
+            verts.append(np.array(pk, dtype=float))
+            pending.append((float(tk), len(verts)))
 
     def emit(self, rec: rr.RecordingStream) -> None:
-        """Sends the pending strips, one chunk per drone."""
+        """Sends the pending strips, one chunk per drone. The strips (each a prefix of the
+        drone's vertices) go to rerun as one Arrow list array: converting them one by one
+        costs a Python call per strip."""
         for i, pending in enumerate(self.pending):
             if not pending:
                 continue
-            strips = [s for _, s in pending]  # one strip: numpy's fast path
+            counts = np.array([c for _, c in pending], dtype=np.int64)
+            offsets = np.concatenate([[0], np.cumsum(counts)])
+            idx = np.arange(offsets[-1]) - np.repeat(offsets[:-1], counts)
+            flat = np.asarray(self.vertices[i])[idx].astype(np.float32)
             rec.send_columns(f"world/trails/{i}",
                              indexes=[time_column(np.array([t for t, _ in pending]))],
-                             columns=rr.LineStrips3D.columns(
-                                 strips=strips[0][None] if len(strips) == 1 else strips))
+                             columns=rr.LineStrips3D.columns(strips=_strip_array(offsets, flat)))
             pending.clear()
+
+
+def _equal_strips(strips: np.ndarray) -> pa.Array:
+    """Strips of equal length, (k, m, 3), as rerun's Arrow type."""
+    k, m = strips.shape[:2]
+    return _strip_array(np.arange(k + 1) * m, strips.reshape(-1, 3).astype(np.float32))
+
+
+def _strip_array(offsets: np.ndarray, flat: np.ndarray) -> pa.Array:
+    """Line strips as rerun's Arrow type: ``offsets`` (k + 1,) into the vertices ``flat``
+    (m, 3) float32."""
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(flat.reshape(-1)),
+                                              type=STRIP_TYPE.value_type)
+    return pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32)), inner, type=STRIP_TYPE)
 
 
 def rows_of(block: Trajectory, rows: np.ndarray) -> dict[str, np.ndarray]:
@@ -64,13 +88,13 @@ def emit(rec: rr.RecordingStream, o: dict[str, np.ndarray], *, zone_radius_m: fl
         pk, jk = np.nonzero(mate)
         segs = np.stack([o["p"][pk, lead[pk]], o["p"][pk, jk]], axis=1)
         rec.send_columns("world/links", indexes=t, columns=rr.LineStrips3D.columns(
-            strips=segs.reshape(-1, 2, 3)).partition(mate.sum(axis=1).tolist()))
+            strips=_equal_strips(segs.reshape(-1, 2, 3))).partition(mate.sum(axis=1).tolist()))
     if zone_radius_m > 0:
         ang = np.linspace(0.0, 2.0 * np.pi, RING_VERTICES)
         ring = np.column_stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)]) * zone_radius_m
         lead_p = o["p"][np.arange(r), lead]
         rec.send_columns("world/safety_zone", indexes=t, columns=rr.LineStrips3D.columns(
-            strips=ring[None] + lead_p[:, None]))
+            strips=_equal_strips(ring[None] + lead_p[:, None])))
     if wind:
         rec.send_columns("world/wind", indexes=t, columns=rr.Arrows3D.columns(
             origins=o["p"].reshape(-1, 3), vectors=0.5 * o["wind"].reshape(-1, 3))
