@@ -12,7 +12,9 @@ ratio, and where one control step's wall time goes:
     guidance   the reference source: radio, leader-follower, formation, avoidance
     logging    the per-step sample log
     other      composer's own step (observables, hooks), checks, contacts
-and, separately, the time to write the rerun recording of the run.
+and, with ``--record``, the cost of recording: the same flight run the way ``mjquad simulate``
+runs it (streamed metrics, decimated trajectory), once without and once with the ``.rrd``
+written as it goes, and the ratio of their wall times.
 
 Usage:
     python benchmarks/bench_loop.py [--sizes 1 10 100] [--duration 30] [--dt 0.005]
@@ -36,6 +38,7 @@ import numpy as np
 from mjquad import sim
 from mjquad.io import scenario
 from mjquad.io.log import TrajectoryLog
+from mjquad.io.stream import StreamConfig
 from mjquad.team.reference import ReferenceSource, WrappedReference
 
 PHASES = ("physics", "substep", "control", "guidance", "logging", "other")
@@ -95,6 +98,20 @@ def bare_rate(model: mujoco.MjModel, task, steps: int) -> float:
     return steps * model.opt.timestep / (time.perf_counter() - t0)
 
 
+def streamed_walls(sc: scenario.Scenario) -> tuple[float, float]:
+    """Wall time of the flight as ``mjquad simulate`` runs it (streamed), without and with
+    the ``.rrd`` written as it goes (writing included, build excluded), s."""
+    walls = []
+    for record in (False, True):
+        built = sim.build(sc)
+        with tempfile.TemporaryDirectory() as tmp:
+            cfg = StreamConfig(rrd_path=Path(tmp) / "run.rrd" if record else None)
+            t0 = time.perf_counter()
+            sim.execute(built, stream=cfg)
+            walls.append(time.perf_counter() - t0)
+    return walls[0], walls[1]
+
+
 def run_one(n: int, args) -> dict:
     sc = scenario_for(n, args.duration, args.dt, args.control_dt, args.guidance_dt)
     t0 = time.perf_counter()
@@ -123,20 +140,13 @@ def run_one(n: int, args) -> dict:
     wall = result.wall_time_s
     model = built.env.physics.model.ptr
     bare = bare_rate(model, task, min(result.physics_steps, 20000))
-    rec_s = None
-    if args.record:
-        from mjquad.io.recording import write_rrd
-
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            write_rrd(result, Path(tmp) / "run.rrd")
-            rec_s = time.perf_counter() - t0
+    rec = streamed_walls(sc) if args.record else None
     phases = {k: timers.s[k] for k in PHASES[:-1]}
     phases["physics"] = result.sim_time_s / bare  # bare mj_step's time for the same steps
     phases["other"] = wall - sum(phases.values())
     return {"n": n, "status": result.status, "build_s": build_s,
             "kernel_s": task.kernel_load_s, "rtf": result.sim_time_s / wall,
-            "bare": bare, "phases": phases, "wall": wall, "rec_s": rec_s,
+            "bare": bare, "phases": phases, "wall": wall, "rec": rec,
             "steps": result.physics_steps}
 
 
@@ -148,7 +158,8 @@ def main() -> None:
     ap.add_argument("--control-dt", type=float, default=0.01, help="control period, s")
     ap.add_argument("--guidance-dt", type=float, default=0.0,
                     help="guidance period, s (0: every control step)")
-    ap.add_argument("--record", action="store_true", help="also time writing the .rrd")
+    ap.add_argument("--record", action="store_true",
+                    help="also time the streamed run without and with the .rrd")
     ap.add_argument("--reference", action="store_true",
                     help="the numpy reference path per physics step instead of the fused kernel")
     args = ap.parse_args()
@@ -167,9 +178,10 @@ def main() -> None:
         if r["kernel_s"] and not args.reference:
             line += (f"; build includes {r['kernel_s']:.2f} s to compile or load the fused "
                      "kernel (first process on a machine: compile; later: numba's cache)")
-        if r["rec_s"] is not None:
-            line += (f"; writing the recording {r['rec_s']:.2f} s "
-                     f"(+{100 * r['rec_s'] / r['wall']:.0f} % of the loop)")
+        if r["rec"] is not None:
+            off, on = r["rec"]
+            line += (f"; simulate-style run {off:.2f} s without the recording, {on:.2f} s "
+                     f"with it (+{100 * (on / off - 1):.0f} %, {args.duration / on:.1f}x RT)")
         print(line)
 
 

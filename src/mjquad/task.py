@@ -101,6 +101,7 @@ class TeamTask(composer.Task):
         self.status = "completed"
         self.message = ""
         self.thrust_n = np.zeros((self.n, 4))
+        self._bound_rotors = None  # the episode whose arrays the fused kernel has bound
         self._obs = {"team_state": observable.Generic(self._team_state_obs)}
 
     def set_episode(self, *, reference: ReferenceSource | None = None,
@@ -234,18 +235,35 @@ class TeamTask(composer.Task):
             self.apply_rotor_forces(physics)
             self.rotors.advance()
             return
-        k, view, data, rotors = self._kernel, self.view, physics.data, self.rotors
-        wind = (np.ascontiguousarray(self.parts.wind(float(data.time),
-                                                     data.qpos[view.qpos_idx[:, :3]]), float)
-                if k.needs_wind else self._still_air)
+        if self._bound_rotors is not self.rotors:  # a new episode: bind its arrays once
+            self._bind_kernel(physics)
+        pre, post = self._kernel_args
         thrust = np.empty((self.n, 4))
-        rotors.thrust_saturations += kernels.substep(
-            data.xmat, data.qvel, data.site_xpos, data.ctrl, data.xfrc_applied, view.body_ids,
-            view.qvel_idx, view.rotor_site_ids, view.thrust_ids, view.drag_ids,
-            rotors.speed_rpm, rotors.cmd_rpm, wind, *k.args(), thrust, self._drag_out)
+        if self._kernel.needs_wind:
+            data = self._data
+            wind = np.ascontiguousarray(
+                self.parts.wind(float(data.time), data.qpos[self._p_idx]), float)
+        else:
+            wind = self._still_air
+        self.rotors.thrust_saturations += kernels.substep(*pre, wind, *post, thrust,
+                                                          self._drag_out)
         self.thrust_n = thrust
         if self._drag_comp is not None:
             self._drag_comp.last_force_B = self._drag_out.copy()
+
+    def _bind_kernel(self, physics) -> None:
+        """The fused kernel's arguments of this episode: MuJoCo's data arrays (views that stay
+        valid while the compiled world lives), the index maps, the rotor state and the
+        constants; read once, not through dm_control's wrappers at every physics step."""
+        data, view, rotors = physics.data.ptr, self.view, self.rotors
+        self._data = data
+        self._p_idx = view.qpos_idx[:, :3]
+        self._kernel_args = (
+            (data.xmat, data.qvel, data.site_xpos, data.ctrl, data.xfrc_applied, view.body_ids,
+             view.qvel_idx, view.rotor_site_ids, view.thrust_ids, view.drag_ids,
+             rotors.speed_rpm, rotors.cmd_rpm),
+            self._kernel.args())
+        self._bound_rotors = rotors
 
     def after_step(self, physics, random_state) -> None:
         parts = self.parts

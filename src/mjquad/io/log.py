@@ -68,56 +68,70 @@ def estimates(state: TeamState, extras: dict) -> dict:
 
 
 class TrajectoryLog:
-    """Per-control-step samples of N drones (all of them: memory grows with the run)."""
+    """Per-control-step samples of N drones (all of them: memory grows with the run).
+
+    Samples are written into preallocated blocks of rows per field (one slice assignment per
+    field and step, no per-step allocation; about :attr:`BLOCK_DRONE_ROWS` drone-samples a
+    block); :meth:`freeze` joins the blocks.
+    """
 
     #: Every control step is kept.
     sample_stride = 1
+    #: Drone-samples per preallocated block (rows = this / N, within 64..1024).
+    BLOCK_DRONE_ROWS = 16384
 
     def __init__(self, n_drones: int) -> None:
         self.n = n_drones
-        self._rows: dict[str, list] = {k: [] for k in _FIELDS}
+        self._layout = field_layout(n_drones)
+        self._rows = int(np.clip(self.BLOCK_DRONE_ROWS // max(n_drones, 1), 64, 1024))
+        self._full: list[dict[str, np.ndarray]] = []
+        self._block = self._new_block()
+        self._k = 0  # rows used in the current block
+
+    def _new_block(self) -> dict[str, np.ndarray]:
+        return {k: np.empty((self._rows, *shape), dtype=dtype)
+                for k, (shape, dtype) in self._layout.items()}
 
     def __len__(self) -> int:
-        return len(self._rows["t_s"])
+        return len(self._full) * self._rows + self._k
 
     def append(self, t_s: float, state: TeamState, ref: Reference, u: np.ndarray,
                rotors: RotorBank, thrust_n: np.ndarray, active: np.ndarray,
                z_meas_m: np.ndarray, extras: dict | None = None) -> None:
         """Adds one sample (arrays are copied). ``extras`` may carry slot_W, leader, wind_W,
         drag_W and the :data:`ESTIMATES` (each defaults to the truth)."""
-        r = self._rows
-        r["t_s"].append(t_s)
-        r["p_W"].append(state.p_W)
-        r["q_WB"].append(state.q_WB)
-        r["v_W"].append(state.v_W)
-        r["w_B"].append(state.w_B)
-        r["p_ref_W"].append(ref.p_W.copy())
-        r["yaw_ref_rad"].append(ref.yaw_rad.copy())
-        r["u"].append(u.copy())
-        r["rotor_cmd_rpm"].append(rotors.cmd_rpm.copy())
-        r["rotor_speed_rpm"].append(rotors.speed_rpm.copy())
-        r["thrust_n"].append(thrust_n.copy())
-        r["active"].append(active.copy())
-        r["z_meas_m"].append(np.array(z_meas_m, dtype=float))
+        if self._k == self._rows:
+            self._full.append(self._block)
+            self._block, self._k = self._new_block(), 0
+        b, k = self._block, self._k
+        b["t_s"][k] = t_s
+        b["p_W"][k] = state.p_W
+        b["q_WB"][k] = state.q_WB
+        b["v_W"][k] = state.v_W
+        b["w_B"][k] = state.w_B
+        b["p_ref_W"][k] = ref.p_W
+        b["yaw_ref_rad"][k] = ref.yaw_rad
+        b["u"][k] = u
+        b["rotor_cmd_rpm"][k] = rotors.cmd_rpm
+        b["rotor_speed_rpm"][k] = rotors.speed_rpm
+        b["thrust_n"][k] = thrust_n
+        b["active"][k] = active
+        b["z_meas_m"][k] = z_meas_m
         extras = extras or {}
-        r["slot_W"].append(np.array(extras.get("slot_W", ref.p_W), dtype=float))
-        r["leader"].append(int(extras.get("leader", 0)))
+        b["slot_W"][k] = extras.get("slot_W", ref.p_W)
+        b["leader"][k] = int(extras.get("leader", 0))
         for key in ("wind_W", "drag_W"):
-            r[key].append(np.array(extras.get(key, np.zeros((self.n, 3))), dtype=float))
-        for key, value in estimates(state, extras).items():
-            r[key].append(np.array(value, dtype=float))
+            b[key][k] = extras.get(key, 0.0)
+        if all(key in extras for key in ESTIMATES):
+            for key in ESTIMATES:
+                b[key][k] = extras[key]
+        else:
+            for key, value in estimates(state, extras).items():
+                b[key][k] = value
+        self._k = k + 1
 
     def freeze(self) -> Trajectory:
         """The samples as a :class:`Trajectory` of stacked arrays."""
-        n = self.n
-        empty = {"t_s": (0,), "yaw_ref_rad": (0, n), "active": (0, n), "z_meas_m": (0, n),
-                 "leader": (0,)}
-        out = {}
-        for k, rows in self._rows.items():
-            if rows:
-                out[k] = np.asarray(rows) if k in ("t_s", "leader") else np.stack(rows)
-            else:
-                width = 3 if k in ("p_W", "v_W", "w_B", "p_ref_W", "slot_W", "wind_W",
-                                   "drag_W", *ESTIMATES) else 4
-                out[k] = np.zeros(empty.get(k, (0, n, width)))
-        return Trajectory(**out)
+        blocks = [*self._full, {key: a[:self._k] for key, a in self._block.items()}]
+        return Trajectory(**{key: np.concatenate([b[key] for b in blocks])
+                             for key in self._layout})
