@@ -39,8 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjquad.control import kernel
 from mjquad.control.base import (
+    CompiledLaw,
     Controller,
+    as_float,
     collective_thrust,
     desired_attitude,
     gain_rows,
@@ -107,18 +110,21 @@ class BacksteppingGains:
         return kp, ki, kd
 
 
-class BacksteppingController(Controller):
+class BacksteppingController(CompiledLaw, Controller):
     """Backstepping for the whole team; row i of the output depends on row i of the inputs."""
 
     name = "backstepping"
 
     def __init__(self, params: VehicleParams,
-                 gains: BacksteppingGains | Sequence[BacksteppingGains]) -> None:
+                 gains: BacksteppingGains | Sequence[BacksteppingGains], *,
+                 compiled: bool = True) -> None:
         """Creates the controller.
 
         Args:
             params: Vehicle parameters.
             gains: One gain set for every drone, or one per drone (batched tuning).
+            compiled: Run :meth:`compute` in the kernels of :mod:`mjquad.control.kernel`
+                (loaded or compiled here); False for the numpy reference (same numbers).
         """
         rows = gain_rows(gains, BacksteppingGains, "variant")
         self.params = params
@@ -138,6 +144,15 @@ class BacksteppingController(Controller):
         # Rotor momentum per RPM of each rotor: Jr s_i, in N m s / RPM.
         self.h_per_rpm = params.rotor_inertia_kgm2 * RPM_TO_RADPS * params.spin
         self.filter = CommandFilter(np.array([g.reference_filter_radps for g in rows]))
+        r = len(rows)
+        self._table_head = np.hstack([  # kernel.BS_COLUMNS without the filter's transition
+            self.pos_a, self.pos_b, self.max_tilt[:, None], self.att_a, self.att_b,
+            self.kp_int, self.ki_int, self.kd_int, self.int_limit,
+            np.broadcast_to(self.filter.wn, (r, 3)), np.broadcast_to(self.filter.wn_safe, (r, 3)),
+            np.broadcast_to(self.filter.off, (r, 3))])
+        self._table_dt: float | None = None
+        self.gain_table = self._table_head
+        self.setup_compiled(compiled)
         self.reset(0)
 
     def reset(self, n_drones: int) -> None:
@@ -145,6 +160,39 @@ class BacksteppingController(Controller):
         self.filter.reset()
 
     def compute(self, meas: Measurement, ref: Reference, dt_s: float) -> np.ndarray:
+        if not (self.compiled and self.fits(meas, ref, self.integral)
+                and meas.rotor_speed_rpm.shape == (meas.p_W.shape[0], 4)):
+            return self.compute_reference(meas, ref, dt_s)
+        n = meas.p_W.shape[0]
+        if self._table_dt != dt_s:  # the filter's transition over one period, from numpy
+            r = self._table_head.shape[0]
+            phi = [np.broadcast_to(p, (r, 3)) for p in self.filter.transition(dt_s)]
+            self.gain_table = np.ascontiguousarray(np.hstack([self._table_head, *phi]))
+            self._table_dt = dt_s
+        bufs = self.buffers(n, 8)
+        m, mg, mg_min = self.mass_terms
+        u = np.empty((n, 4))
+        args = (m, mg, mg_min, self.gain_table, self.inertia, self.a, self.h_per_rpm, bufs[0],
+                bufs[1], u)
+        try:
+            kernel.backstepping_position(meas.p_W, meas.v_W, meas.rpy_rad, meas.rpy_rate_radps,
+                                         meas.rotor_speed_rpm, ref.p_W, ref.v_W, ref.a_W,
+                                         ref.yaw_rad, *args)
+        except TypeError:  # an input that is not float64: convert and run again
+            meas, ref = as_float(meas, ref)
+            kernel.backstepping_position(meas.p_W, meas.v_W, meas.rpy_rad, meas.rpy_rate_radps,
+                                         meas.rotor_speed_rpm, ref.p_W, ref.v_W, ref.a_W,
+                                         ref.yaw_rad, *args)
+        self.tilt_angles(bufs)
+        started, *filter_state = self.filter.state(n)
+        kernel.backstepping_attitude(meas.rpy_rad, meas.rpy_rate_radps, ref.yaw_rad, bufs[2],
+                                     bufs[4], bufs[0], dt_s, self.gain_table, self.inertia,
+                                     started, self.gains.variant == "integral", *filter_state,
+                                     self.integral, u)
+        return u
+
+    def compute_reference(self, meas: Measurement, ref: Reference, dt_s: float) -> np.ndarray:
+        """:meth:`compute` in numpy (the reference implementation of the kernels)."""
         # Position and altitude (model.md 4.2): z_a = p_d - p, z_b = v - v_d - alpha_a z_a.
         za = ref.p_W - meas.p_W
         zb = meas.v_W - ref.v_W - self.pos_a * za

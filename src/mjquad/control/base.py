@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import abc
+import dataclasses
 
 import numpy as np
 
+from mjquad.control import kernel as control_kernel
+from mjquad.physics import compiled as compiled_kernels
 from mjquad.physics.vehicle import VehicleParams
 from mjquad.state import Measurement, Reference
 
@@ -89,3 +92,65 @@ def gain_rows(gains, cls: type, same: str) -> list:
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Angle(s) wrapped to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class CompiledLaw:
+    """Plumbing shared by the controllers' compiled path (:mod:`mjquad.control.kernel`).
+
+    Attributes:
+        compiled: :meth:`Controller.compute` runs the kernels (False: the numpy reference).
+        kernel_load_s: Seconds the construction spent compiling or loading the kernels (0
+            when already loaded in this process).
+    """
+
+    params: VehicleParams
+    gain_table: np.ndarray
+
+    def setup_compiled(self, compiled: bool) -> None:
+        """Loads (or compiles) the kernels now, so that the stepping loop never does."""
+        self.compiled = bool(compiled)
+        self.kernel_load_s = compiled_kernels.warm_up() if self.compiled else 0.0
+        m, g = self.params.mass_kg, self.params.gravity_mps2
+        self.mass_terms = (float(m), m * g, 0.1 * m * g)  # m, m g, the least vertical force
+        self._buffers: tuple[np.ndarray, ...] = ()
+
+    def fits(self, meas, ref, state: np.ndarray) -> bool:
+        """The kernels can take these inputs: (N, 3) / (N,) arrays over one team of N, the
+        controller's state and gains sized for it (else :meth:`compute` runs the numpy path,
+        which broadcasts or raises as numpy does)."""
+        try:
+            n = meas.p_W.shape[0]
+            s3 = (n, 3)
+            return (meas.p_W.shape == s3 and meas.v_W.shape == s3 and meas.rpy_rad.shape == s3
+                    and meas.rpy_rate_radps.shape == s3 and ref.p_W.shape == s3
+                    and ref.v_W.shape == s3 and ref.a_W.shape == s3
+                    and ref.yaw_rad.shape == (n,) and state.shape == s3
+                    and self.gain_table.shape[0] in (1, n))
+        except AttributeError:
+            return False
+
+    def buffers(self, n: int, width: int) -> tuple[np.ndarray, ...]:
+        """Work arrays of the kernels for a team of n: scratch (n, width), sin(phi_d), phi_d,
+        sin(theta_d), theta_d (n,) each (re-used from call to call)."""
+        b = self._buffers
+        if not b or b[0].shape != (n, width):
+            b = self._buffers = (np.empty((n, width)),) + tuple(np.empty(n) for _ in range(4))
+        return b
+
+    @staticmethod
+    def tilt_angles(bufs: tuple[np.ndarray, ...]) -> None:
+        """phi_d = arcsin(sin_phi), then theta_d from it, with numpy's arcsin (bit for bit
+        the reference's) on the team's arrays."""
+        scratch, s_phi, phi, s_theta, theta = bufs
+        np.arcsin(s_phi, out=phi)
+        control_kernel.tilt_theta_arg(phi, scratch, s_theta)
+        np.arcsin(s_theta, out=theta)
+
+
+def as_float(meas, ref):
+    """(meas, ref) with every array field converted to float64 (for the kernels)."""
+    conv = {f.name: np.asarray(getattr(meas, f.name), float) for f in dataclasses.fields(meas)
+            if getattr(meas, f.name) is not None}
+    return (dataclasses.replace(meas, **conv),
+            dataclasses.replace(ref, **{f.name: np.asarray(getattr(ref, f.name), float)
+                                        for f in dataclasses.fields(ref)}))

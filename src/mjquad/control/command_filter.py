@@ -65,6 +65,30 @@ class CommandFilter:
         self.r = self.r_d = self.r_dd = None
         self._c: np.ndarray | None = None
 
+    @property
+    def wn_safe(self) -> np.ndarray:
+        """wn with 1 on the axes without a filter (the divisor of y*), rad/s."""
+        return self._wn_safe
+
+    @property
+    def off(self) -> np.ndarray:
+        """The axes without a filter (wn = 0), bool."""
+        return self._off
+
+    def state(self, n: int, k: int = 3) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray,
+                                                 np.ndarray]:
+        """The filter's state for a compiled step that advances it in place: (started, last
+        command, r, r_d, r_dd), each (n, k); started is False (and the arrays are new) when
+        the next call starts at rest on its command (after :meth:`reset`, or a new shape)."""
+        if self._c is not None and self._c.shape == (n, k):
+            return True, self._c, self.r, self.r_d, self.r_dd
+        self._c, self.r, self.r_d, self.r_dd = (np.empty((n, k)) for _ in range(4))
+        return False, self._c, self.r, self.r_d, self.r_dd
+
+    def transition(self, dt_s: float) -> tuple[np.ndarray, ...]:
+        """Phi = exp(A dt) over ``dt_s`` as (p00, p01, p10, p11) (cached for the last dt)."""
+        return self._transition(dt_s)
+
     def _transition(self, dt_s: float) -> tuple[np.ndarray, ...]:
         if self._dt != dt_s:
             wn, dt = self.wn, dt_s

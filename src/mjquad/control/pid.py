@@ -23,8 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjquad.control import kernel
 from mjquad.control.base import (
+    CompiledLaw,
     Controller,
+    as_float,
     collective_thrust,
     desired_attitude,
     gain_rows,
@@ -88,17 +91,20 @@ class PIDGains:
             raise ValueError(f"pid max_tilt_rad must be in (0, pi/2), got {self.max_tilt_rad!r}")
 
 
-class PIDController(Controller):
+class PIDController(CompiledLaw, Controller):
     """The seed's PID, vectorised: row i of the output depends on row i of the inputs only."""
 
     name = "pid"
 
-    def __init__(self, params: VehicleParams, gains: PIDGains | Sequence[PIDGains]) -> None:
+    def __init__(self, params: VehicleParams, gains: PIDGains | Sequence[PIDGains], *,
+                 compiled: bool = True) -> None:
         """Creates the controller.
 
         Args:
             params: Vehicle parameters.
             gains: One gain set for every drone, or one per drone (batched tuning).
+            compiled: Run :meth:`compute` in the kernels of :mod:`mjquad.control.kernel`
+                (loaded or compiled here); False for the numpy reference (same numbers).
         """
         rows = gain_rows(gains, PIDGains, "reading")
         self.params = params
@@ -124,12 +130,38 @@ class PIDController(Controller):
         self.int_limit = col("xy_int_limit_m_s", "xy_int_limit_m_s", "z_int_limit_m_s")
         self.int_band = col("int_band_m")
         self.max_tilt = col("max_tilt_rad")[:, 0]
+        r = len(rows)
+        self.gain_table = np.ascontiguousarray(np.hstack([
+            self.kp, self.kd, self.ki, self.int_limit, self.int_band, self.max_tilt[:, None],
+            np.broadcast_to(self.c_rate, (r, 3)), np.broadcast_to(self.c_coupling, (r, 3)),
+            self.c_angle]))  # kernel.PID_COLUMNS
+        self.setup_compiled(compiled)
         self.reset(0)
 
     def reset(self, n_drones: int) -> None:
         self.integral = np.zeros((n_drones, 3))  # int (p_ref - p) dt per axis, m s
 
     def compute(self, meas: Measurement, ref: Reference, dt_s: float) -> np.ndarray:
+        if not (self.compiled and self.fits(meas, ref, self.integral)):
+            return self.compute_reference(meas, ref, dt_s)
+        n = meas.p_W.shape[0]
+        bufs = self.buffers(n, 5)
+        m, mg, mg_min = self.mass_terms
+        u = np.empty((n, 4))
+        args = (dt_s, m, mg, mg_min, self.gain_table, self.integral, bufs[0], bufs[1], u)
+        try:
+            kernel.pid_position(meas.p_W, meas.v_W, meas.rpy_rad, meas.rpy_rate_radps,
+                                ref.p_W, ref.v_W, ref.a_W, ref.yaw_rad, *args)
+        except TypeError:  # an input that is not float64: convert and run again
+            meas, ref = as_float(meas, ref)
+            kernel.pid_position(meas.p_W, meas.v_W, meas.rpy_rad, meas.rpy_rate_radps,
+                                ref.p_W, ref.v_W, ref.a_W, ref.yaw_rad, *args)
+        self.tilt_angles(bufs)
+        kernel.pid_attitude(meas.rpy_rad, ref.yaw_rad, bufs[2], bufs[4], self.gain_table, u)
+        return u
+
+    def compute_reference(self, meas: Measurement, ref: Reference, dt_s: float) -> np.ndarray:
+        """:meth:`compute` in numpy (the reference implementation of the kernels)."""
         e_p = ref.p_W - meas.p_W
         e_v = ref.v_W - meas.v_W
         self.integral += np.where(np.abs(e_p) < self.int_band, e_p, 0.0) * dt_s

@@ -25,15 +25,26 @@ from __future__ import annotations
 
 import numpy as np
 
+from mjquad.physics import compiled as compiled_kernels
 from mjquad.physics import thrust as thrust_poly
 from mjquad.physics.vehicle import ROTORS, VehicleParams
 
 
 class Mixer:
-    """Allocates (N, 4) U commands to (N, 4) rotor thrusts and speeds."""
+    """Allocates (N, 4) U commands to (N, 4) rotor thrusts and speeds.
 
-    def __init__(self, params: VehicleParams) -> None:
+    Args:
+        params: Vehicle parameters.
+        compiled: :meth:`speeds_from_u` runs :func:`mjquad.physics.compiled.mix` (loaded or
+            compiled here), one call for the team; False for the numpy reference (the same
+            numbers and counters).
+    """
+
+    def __init__(self, params: VehicleParams, *, compiled: bool = True) -> None:
         self.params = params
+        self.compiled = bool(compiled)
+        #: Seconds spent compiling or loading the kernels here (0 if already loaded).
+        self.kernel_load_s = compiled_kernels.warm_up() if self.compiled else 0.0
         a = params.rotor_axis_B
         moments = np.cross(params.rotor_pos_B, a) - params.drag_ratio_m * params.spin[:, None] * a
         self.matrix = np.vstack([a[:, 2], moments.T])  # (4 U, 4 rotors)
@@ -49,6 +60,8 @@ class Mixer:
         self.rotor_saturations = 0
         self.last_rotor_saturations = 0
         self._inverse = thrust_poly.Inverse(params.thrust_poly, params.speed_range_rpm[1])
+        self._no_active = np.ones(0, dtype=bool)
+        self._counts = np.zeros(2)
 
     def u_from_thrust(self, thrust_n: np.ndarray) -> np.ndarray:
         """(N, 4) rotor thrusts -> (N, 4) U1..U4."""
@@ -91,7 +104,25 @@ class Mixer:
     def speeds_from_u(self, u: np.ndarray, active: np.ndarray | None = None) -> np.ndarray:
         """(N, 4) U -> (N, 4) rotor speed commands [RPM] through the inverse polynomial
         (``active`` as in :meth:`thrust_from_u`)."""
-        return self._inverse(self.thrust_from_u(u, active))
+        shape = getattr(u, "shape", None)
+        if (not self.compiled or shape is None or len(shape) != 2 or shape[1] != 4
+                or (active is not None and getattr(active, "shape", None) != shape[:1])):
+            return self._inverse(self.thrust_from_u(u, active))
+        rpm = np.empty(shape)
+        inv = self._inverse
+        args = (self.inverse, self.t_min, self.t_max, inv.c, inv.s_grid, inv.w_grid, inv.w_max,
+                rpm, self._counts)
+        use = active is not None
+        try:
+            compiled_kernels.mix(u, active if use else self._no_active, use, *args)
+        except TypeError:  # not float64 / bool: convert and run again
+            act = np.asarray(active if use else self._no_active, bool)
+            compiled_kernels.mix(np.asarray(u, float), act, use, *args)
+        sat, rotor = self._counts
+        self.last_rotor_saturations = int(rotor)
+        self.rotor_saturations += self.last_rotor_saturations
+        self.saturations += int(sat)
+        return rpm
 
     @property
     def rotors(self) -> int:

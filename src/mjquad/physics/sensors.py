@@ -34,6 +34,7 @@ from collections import deque
 
 import numpy as np
 
+from mjquad.physics import compiled as compiled_kernels
 from mjquad.physics.estimation import AxisKalman, GyroAttitude, rotate
 from mjquad.physics.rotations import euler_rates, euler_zyx
 from mjquad.state import Measurement, TeamState
@@ -46,18 +47,35 @@ class MeasurementSensor:
     :meth:`measure` returns that one (and forgets it), or takes a fresh one if none is kept.
     Subclasses implement :meth:`sample`; a sensor with noise draws from the generator given
     at :meth:`reset`.
+
+    Attributes:
+        compiled: Convert attitudes to Euler angles and rates with the kernels of
+            :mod:`mjquad.physics.compiled` (loaded at :meth:`reset`; the same bits as
+            :func:`~mjquad.physics.rotations.euler_zyx` and
+            :func:`~mjquad.physics.rotations.euler_rates`, the reference, used when False).
     """
 
     pending: Measurement | None = None
+    compiled: bool = True
 
     def reset(self, rng: np.random.Generator, state: TeamState) -> None:
         """Starts an episode from the (known) initial state."""
         self.pending = None
+        if self.compiled:
+            compiled_kernels.warm_up()
+
+    def euler(self, q_WB: np.ndarray, w_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Roll, pitch, yaw (N, 3) rad and their rates (N, 3) rad/s of attitudes q_WB (N, 4)
+        turning at body rates w_B (N, 3)."""
+        if self.compiled and q_WB.ndim == 2 and w_B.shape == (q_WB.shape[0], 3):
+            return compiled_kernels.euler_zyx_and_rates(q_WB, w_B)
+        rpy = euler_zyx(q_WB)
+        return rpy, euler_rates(rpy, w_B)
 
     def sample(self, state: TeamState, rotor_speed_rpm: np.ndarray) -> Measurement:
         """A new measurement of ``state`` (advances any estimator by one control step)."""
-        rpy = euler_zyx(state.q_WB)
-        return Measurement(state.p_W, state.v_W, rpy, euler_rates(rpy, state.w_B), state.w_B,
+        rpy, rates = self.euler(state.q_WB, state.w_B)
+        return Measurement(state.p_W, state.v_W, rpy, rates, state.w_B,
                            rotor_speed_rpm.copy(), state.p_W)
 
     def observe(self, state: TeamState, rotor_speed_rpm: np.ndarray) -> Measurement:
@@ -213,6 +231,5 @@ class SensorSuite(MeasurementSensor):
             self.vertical.update(p_meas[:, 2:])
             p_est[:, 2], v_est[:, 2] = self.vertical.x[:, 0, 0], self.vertical.x[:, 0, 1]
         self.step = k + 1
-        rpy = euler_zyx(q)
-        return Measurement(p_est, v_est, rpy, euler_rates(rpy, w), w, rotor_speed_rpm.copy(),
-                           p_meas)
+        rpy, rates = self.euler(q, w)
+        return Measurement(p_est, v_est, rpy, rates, w, rotor_speed_rpm.copy(), p_meas)
