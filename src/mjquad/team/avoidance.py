@@ -193,7 +193,9 @@ class Guide:
             ahead = s_near.max() > self.s
             if not ahead or not np.any(d_near < corridor):
                 continue  # behind the leader, or beside the way with room to pass
-            dist = np.linalg.norm(members_W[:, None, :2] - pts[None], axis=-1).min()
+            # (No member known, e.g. a leader that failed itself: nobody is near it.)
+            dist = np.linalg.norm(members_W[:, None, :2] - pts[None], axis=-1).min(
+                initial=np.inf)
             if dist <= self.cfg.zone_radius_m:
                 self._plan(t, pts, margin, replan=False)
                 if self.mode == "blocked":

@@ -3,10 +3,15 @@ message after a latency, or never (packet loss), independently per link. Seeded 
 
 What a drone knows of the others is only what this link delivered: the formation logic reads
 ``view`` arrays, never the true state, which is what makes the team decentralised.
+
+:class:`Link` keeps the all-to-all (N, N) view: the agents' radio (:mod:`mjquad.envs.radio`)
+reads it whole, and it is the reference for :class:`~mjquad.team.radio.Radio`, the O(N) radio
+of the guidance layer, which has the same semantics.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,11 +63,17 @@ class Link:
         self.v_W = np.zeros((n, n, 3))
         self._history: list[dict[float, object]] = [{} for _ in range(n)]
         self._keep = self.delay_steps + int(np.ceil(config.timeout_s / control_dt_s)) + 2
+        self._sent = 0  # messages broadcast so far (the handshake is message 0)
+        #: Optional loss draws instead of ``rng``: message index -> (N, N) uniforms in [0, 1)
+        #: (row receiver), e.g. :func:`mjquad.team.radio.uniform_draws` to compare with Radio.
+        self.draws: Callable[[int], np.ndarray] | None = None
 
     def broadcast(self, t_s: float, p_W: np.ndarray, v_W: np.ndarray, sending: np.ndarray,
                   payloads: list) -> None:
         """Queues this step's messages of every member with ``sending`` true."""
-        self._queue.append((t_s, p_W.copy(), v_W.copy(), sending.copy(), list(payloads)))
+        self._sent += 1
+        self._queue.append((t_s, p_W.copy(), v_W.copy(), sending.copy(), list(payloads),
+                            self._sent))
 
     def deliver(self) -> None:
         """Delivers the messages whose latency has elapsed, dropping each link's with p = loss.
@@ -70,10 +81,11 @@ class Link:
         A member always hears itself at once (its own state is not sent over the radio).
         """
         while len(self._queue) > self.delay_steps:
-            t, p, v, sending, payloads = self._queue.pop(0)
+            t, p, v, sending, payloads, index = self._queue.pop(0)
             ok = np.broadcast_to(sending[None, :], (self.n, self.n)).copy()
             if self.config.loss > 0:
-                ok &= self.rng.random((self.n, self.n)) >= self.config.loss
+                u = self.rng.random((self.n, self.n)) if self.draws is None else self.draws(index)
+                ok &= u >= self.config.loss
             np.fill_diagonal(ok, False)
             self.stamp_s[ok] = t
             mask = ok[:, :, None]
@@ -92,6 +104,10 @@ class Link:
     def payload_of(self, receiver: int, sender: int) -> object | None:
         """The payload of the newest message ``receiver`` has from ``sender`` (None if none)."""
         return self._history[sender].get(float(self.stamp_s[receiver, sender]))
+
+    def payload_senders(self) -> list[int]:
+        """Senders with payloads in the history, ascending."""
+        return [j for j, h in enumerate(self._history) if h]
 
     def prime(self, t_s: float, p_W: np.ndarray, v_W: np.ndarray, payloads: list) -> None:
         """Pre-flight handshake: every member knows every other's start state at ``t_s``."""

@@ -89,9 +89,21 @@ def admits(shape: str, n: int) -> bool:
 
 def rotate(offsets: np.ndarray, heading_rad: float) -> np.ndarray:
     """Offsets from the leader frame to the world frame (rotation about z), (n, 3)."""
-    c, s = np.cos(heading_rad), np.sin(heading_rad)
-    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return offsets @ R.T
+    return offsets @ _rotation(heading_rad).T
+
+
+def _rotation(heading_rad: float) -> np.ndarray:
+    """Rotation about z by ``heading_rad``, (3, 3); the last one is kept (headings repeat)."""
+    global _LAST_ROTATION
+    last = _LAST_ROTATION  # one read: safe with threads
+    if last[0] != heading_rad:
+        c, s = np.cos(heading_rad), np.sin(heading_rad)
+        last = _LAST_ROTATION = (heading_rad,
+                                 np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+    return last[1]
+
+
+_LAST_ROTATION: tuple = (None, None)
 
 
 def assign(positions_W: np.ndarray, slots_W: np.ndarray) -> np.ndarray:
@@ -246,6 +258,10 @@ def separation_push(heard_W: np.ndarray, alive: np.ndarray, radius_m: float,
     """Reynolds separation: each member's horizontal push away from the neighbours it hears
     closer than ``radius_m``, ``gain_per_s`` m/s per metre inside it, summed, (N, 3) m/s.
 
+    The dense reference, O(N^2): the guidance finds the close pairs from its radio
+    (:meth:`~mjquad.team.radio.Radio.close_pairs`) and sums them with
+    :func:`separation_from_pairs`, which this calls too.
+
     Args:
         heard_W: Row i's view of everyone's position, (N, N, 3) m (its own on the diagonal).
         alive: Row i hears column j, (N, N) bool.
@@ -257,11 +273,27 @@ def separation_push(heard_W: np.ndarray, alive: np.ndarray, radius_m: float,
     d_vec = own[:, None, :] - heard_W
     d2 = np.einsum("ijk,ijk->ij", d_vec, d_vec)
     close = alive & (d2 < radius_m * radius_m) & (d2 > 1e-18)
+    i, j = np.nonzero(close)
+    return separation_from_pairs(n, i, d_vec[i, j], d2[i, j], radius_m, gain_per_s)
+
+
+def separation_from_pairs(n: int, i: np.ndarray, d_vec: np.ndarray, d2: np.ndarray,
+                          radius_m: float, gain_per_s: float) -> np.ndarray:
+    """The separation push of :func:`separation_push` from the close pairs alone, (N, 3) m/s.
+
+    Args:
+        n: Team size.
+        i: Receiver of each pair, (M,), pairs sorted by (receiver, sender) (the order of the
+            sum, so that the result is the reference's to the last bit).
+        d_vec: Receiver's own position minus the neighbour's as it heard it, (M, 3) m.
+        d2: Its squared norm, (M,) m^2, 0 < d2 < radius_m^2.
+        radius_m: Reach of the push, m.
+        gain_per_s: Push speed per metre of overlap, 1/s.
+    """
     v = np.zeros((n, 3))
-    if close.any():
-        i, j = np.nonzero(close)
-        d = np.sqrt(d2[i, j])
-        np.add.at(v, i, (gain_per_s * (radius_m - d) / d)[:, None] * d_vec[i, j])
+    if len(i):
+        d = np.sqrt(d2)
+        np.add.at(v, i, (gain_per_s * (radius_m - d) / d)[:, None] * d_vec)
         v[:, 2] = 0.0
     return v
 

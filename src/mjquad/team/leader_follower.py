@@ -20,21 +20,28 @@ Slots accelerate at no more than :data:`SLOT_ACCEL_MPS2`, in transitions and as 
 turns, so the drones track them to within the tracking allowance of
 :func:`~mjquad.team.formation.min_spacing_m`. The true states are used only for the metrics
 (ideal slots), never for the decisions.
+
+The radio is :class:`~mjquad.team.radio.Radio` (O(N) per step; the dense (N, N) reference
+:class:`~mjquad.team.radio_dense.DenseRadio` gives the same references), and every per-step
+cost is linear in N (N log N for the separation neighbours of a large team).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 
 from mjquad.state import Event, Reference, TeamState
+from mjquad.team import following, kernels
 from mjquad.team import formation as fm
 from mjquad.team.avoidance import AvoidanceConfig, Guide
-from mjquad.team.comms import Link, LinkConfig
+from mjquad.team.comms import LinkConfig
 from mjquad.team.mission import Mission
+from mjquad.team.radio import Radio
 from mjquad.team.reference import ReferenceSource
-from mjquad.team.slots import Broadcast, LeaderMsg, Plan, SlotTable, succession
+from mjquad.team.slots import Broadcast, LeaderMsg, Plan, SlotTable, succession_from
 
 FALLBACK_SHAPE = "wedge"
 #: Peak acceleration of a slot, in a transition and as the formation frame turns, m/s^2. It
@@ -51,11 +58,14 @@ class LeaderFollower(ReferenceSource):
     """Reference source for a team flying ``mission`` in formation.
 
     The mission's progress (and its obstacle rescue manoeuvres) is the :class:`Guide` that
-    the leading member advances; sensed obstacle points reach it over the radio.
+    the leading member advances; sensed obstacle points reach it over the radio. ``radio``
+    makes the radio of an episode from (n, link, control_dt_s, rng): :class:`Radio`, or the
+    dense reference :class:`~mjquad.team.radio_dense.DenseRadio`.
     """
 
     def __init__(self, mission: Mission, plan: Plan, n: int, leader: int, link: LinkConfig,
-                 control_dt_s: float, avoidance: AvoidanceConfig | None = None) -> None:
+                 control_dt_s: float, avoidance: AvoidanceConfig | None = None,
+                 radio: Callable[..., Radio] = Radio) -> None:
         self.route = mission
         self.mission = Guide(mission, avoidance or AvoidanceConfig())
         if avoidance is not None:
@@ -66,6 +76,10 @@ class LeaderFollower(ReferenceSource):
         self.link_cfg = link
         self.dt = control_dt_s
         self.order = np.array([leader] + [i for i in range(n) if i != leader])
+        self.radio = radio
+        self._ids = np.arange(n)
+        self._others_cache: dict[int, np.ndarray] = {}
+        self._mates: tuple | None = None
         self.k_pull = 1.0  # 1/s, the carrot's pull towards its aim
         # No two slots come closer than the guard distance (the loader's smallest spacing), and
         # the Reynolds separation acts only inside it: never against the formation itself.
@@ -74,15 +88,18 @@ class LeaderFollower(ReferenceSource):
         self.r_sep = min(self.plan.separation_m, self.guard_m)
         self.k_sep = SEPARATION_GAIN_PER_S
         self.a_slot = SLOT_ACCEL_MPS2
+        kernels.warm_up()  # numba's compile or cache load: here, not in the first step
 
     # ------------------------------------------------------------------------------ set-up
 
     def reset(self, rng: np.random.Generator, state: TeamState) -> None:
         """Starts an episode from ``state`` (drones standing at their initial slots)."""
-        self.link = Link(self.n, self.link_cfg, self.dt, rng)
+        self.link = self.radio(self.n, self.link_cfg, self.dt, rng)
         self.mission.reset()
-        self.hits: list[np.ndarray | None] = [None] * self.n
-        self._consumed = np.full((self.n, self.n), -np.inf)
+        self.hits: dict[int, np.ndarray] = {}
+        self._consumed: dict[tuple[int, int], float] = {}  # (leader, sender): stamp observed
+        self._rows: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._members: tuple | None = None
         self.carrot = state.p_W.copy()
         self.carrot[:, 2] = self.route.points[0, 2]
         self._events: list[Event] = []
@@ -94,8 +111,10 @@ class LeaderFollower(ReferenceSource):
         self.lost_noted: set[int] = set()
         self.tables: dict[int, SlotTable] = {}
         self.believed_leader = np.full(self.n, self.leader0)
-        self.last_table: list[SlotTable | None] = [None] * self.n
-        self.last_msg: list[LeaderMsg | None] = [None] * self.n
+        self._uniform: int | None = self.leader0  # the leader all believe in, if one
+        # Per member, the last slot table it followed and the message it came in (objects).
+        self.last_table = np.full(self.n, None, dtype=object)
+        self.last_msg = np.full(self.n, None, dtype=object)
         self.v_last = np.zeros((self.n, 3))
         self.team_leader = self.leader0
         self.slot_W = state.p_W.copy()
@@ -108,36 +127,44 @@ class LeaderFollower(ReferenceSource):
         self.messages[self.leader0] = LeaderMsg(0.0, self.tables[self.leader0], self.heading,
                                                 lead_ref.p_W[0], lead_ref.v_W[0])
         self.link.prime(0.0, state.p_W, state.v_W,
-                        [Broadcast(self.messages.get(i), None) for i in range(self.n)])
+                        {i: Broadcast(m, None) for i, m in self.messages.items()})
 
     # ------------------------------------------------------------------------------ per step
 
     def __call__(self, t: float, state: TeamState, active: np.ndarray) -> Reference:
         p, v = state.p_W, state.v_W
-        link = self.link
-        leading = self.believed_leader == np.arange(self.n)
-        payloads: list[Broadcast | None] = [None] * self.n
-        for i in set(np.flatnonzero(leading).tolist()) | {
-                k for k, h in enumerate(self.hits) if h is not None}:
-            payloads[i] = Broadcast(self.messages.get(i) if leading[i] else None, self.hits[i])
-        self.hits = [None] * self.n
-        link.broadcast(t, p, v, active, payloads)
-        link.deliver()
-        link.hear_self(t, p, v, payloads)
-        alive = link.alive(t) & active[:, None]
-        leaders = self._leaders(alive, active)
-        self._note_leader_changes(t, leaders, active)
+        n, ids, link = self.n, self._ids, self.link
+        leading = [self._uniform] if self._uniform is not None else \
+            (self.believed_leader == ids).nonzero()[0].tolist()
+        payloads = {i: Broadcast(self.messages.get(i), self.hits.get(i)) for i in leading}
+        for i, h in self.hits.items():
+            if i not in payloads:
+                payloads[i] = Broadcast(None, h)
+        self.hits = {}
+        link.exchange(t, p, v, active, payloads)
+        self._rows = {}
+        all_active = bool(active.all())
+        first = 0 if all_active else int(active.argmax())  # the first running member
+        if not active[first]:
+            first = None
+        leaders = self._leaders(active)
+        self._note_leader_changes(t, leaders, first)
         self.believed_leader = leaders
-        self._advance_mission(t, leaders, alive, active)
+        self._advance_mission(t, leaders, active, first)
         lead_ref = self.mission.leader(t)
+        lead_p, lead_v = lead_ref.p_W[0], lead_ref.v_W[0]
         aim = self.carrot.copy()
-        v_ff = np.zeros((self.n, 3))
-        a_ff = np.zeros((self.n, 3))
-        for i in np.flatnonzero(active & (leaders == np.arange(self.n))):
-            table = self._lead(t, int(i), alive[i], lead_ref.p_W[0], lead_ref.v_W[0])
-            _, off, rate, acc = table.at(t, self.n)
-            aim[i], v_ff[i] = lead_ref.p_W[0], lead_ref.v_W[0]
-            if off[i].any() or rate[i].any() or acc[i].any():  # off the mission point
+        v_ff = np.zeros((n, 3))
+        a_ff = np.zeros((n, 3))
+        if self._uniform is not None:
+            heads = [self._uniform] if active[self._uniform] else []
+        else:
+            heads = (active & (leaders == ids)).nonzero()[0].tolist()
+        for i in heads:
+            table = self._lead(t, i, *self._row(i, active), lead_p, lead_v)
+            _, off, rate, acc = table.at(t, n)
+            aim[i], v_ff[i] = lead_p, lead_v
+            if table.at_stacked(t, n)[1][:, i].any():  # off the mission point
                 o, vel, accel = fm.frame_motion(off[i][None], rate[i][None], acc[i][None],
                                                 self.heading, self.turn_rate, self.turn_accel)
                 aim[i] += o[0]
@@ -145,56 +172,43 @@ class LeaderFollower(ReferenceSource):
                 a_ff[i] = accel[0]
             self.messages[i] = LeaderMsg(t, table, self.heading, aim[i].copy(), v_ff[i].copy(),
                                          self.turn_rate, a_ff[i].copy(), self.turn_accel)
-        self._follow(t, leaders, active, aim, v_ff, a_ff, lead_ref.p_W[0, 2])
-        self.v_last = v_ff.copy()
-        ref_v = self._move_carrots(aim, v_ff, alive, active)
+        if self._uniform is not None and all_active:
+            fol = self._others(self._uniform)
+        else:
+            fol = (active & (leaders != ids)).nonzero()[0]
+        if fol.size:
+            following.follow(t, following.groups(fol, leaders, self.link, self._uniform),
+                             self.link, self.v_last, self.last_table, self.last_msg,
+                             lead_p[2], aim, v_ff, a_ff)
+        self.v_last = v_ff  # not changed below
+        ref_v = self._move_carrots(aim, v_ff, active)
         a_ff[:, 2] = 0.0
-        a_ff[~active] = 0.0
-        self._ideal_slots(t, state, active)
-        yaw = np.full(self.n, lead_ref.yaw_rad[0])
+        if not all_active:
+            a_ff[~active] = 0.0
+        self._ideal_slots(t, state, active, all_active, lead_p[2])
+        yaw = np.full(n, lead_ref.yaw_rad[0])
         return Reference(self.carrot.copy(), ref_v, a_ff, yaw)
 
-    def _follow(self, t: float, leaders: np.ndarray, active: np.ndarray, aim: np.ndarray,
-                v_ff: np.ndarray, a_ff: np.ndarray, altitude_m: float) -> None:
-        """Followers' aims and feed-forward velocities and accelerations, vectorised over
-        those that share a leader and the same message from it (normally all of them)."""
-        ids = np.arange(self.n)
-        follower = active & (leaders != ids)
-        if not follower.any():
-            return
-        stamps = self.link.stamp_s[ids, leaders]
-        keys = {(int(leaders[i]), float(stamps[i])) for i in np.flatnonzero(follower)}
-        for L, stamp in keys:
-            group = np.flatnonzero(follower & (leaders == L) & (stamps == stamp))
-            heard = self.link.payload_of(int(group[0]), L)
-            msg = None if heard is None else heard.lead
-            if msg is None:  # no slot from this leader yet: keep going as before
-                v_ff[group] = self.v_last[group]
-                continue
-            has, off, rate, acc = msg.table.at(t, self.n)
-            with_slot = group[has[group]]
-            v_ff[group[~has[group]]] = self.v_last[group[~has[group]]]
-            if with_slot.size == 0:
-                continue
-            for i in with_slot:
-                self.last_table[i], self.last_msg[i] = msg.table, msg
-            # The slot relative to the leader's, and how it moves: the transition blend and
-            # the turning of the formation frame (extrapolated over the message's age).
-            age = t - msg.t_s
-            rel_W, vel_W, acc_W = fm.frame_motion(
-                off[with_slot] - off[L], rate[with_slot] - rate[L], acc[with_slot] - acc[L],
-                msg.heading_rad + msg.turn_rate_radps * age, msg.turn_rate_radps,
-                msg.turn_accel_radps2)
-            r_L = msg.ref_p_W + msg.ref_v_W * age
-            aim[with_slot] = r_L + rel_W
-            aim[with_slot, 2] = altitude_m + off[with_slot, 2]
-            # Velocity matching: the leader's velocity, plus the slot's own motion.
-            v_ff[with_slot] = msg.ref_v_W + vel_W
-            a_ff[with_slot] = acc_W if msg.ref_a_W is None else msg.ref_a_W + acc_W
+    def _row(self, i: int, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Member i's view this step: (whom it hears (N,) bool, heard positions (N, 3) m)."""
+        row = self._rows.get(i)
+        if row is None:
+            alive, p_W = self.link.row(i)
+            if not active[i]:
+                alive[:] = False
+            row = self._rows[i] = (alive, p_W)
+        return row
+
+    def _others(self, leader: int) -> np.ndarray:
+        """Every member but ``leader``, ascending (cached)."""
+        cached = self._others_cache.get(leader)
+        if cached is None:
+            cached = self._others_cache[leader] = np.delete(self._ids, leader)
+        return cached
 
     def sense(self, hits: list[np.ndarray]) -> None:
         """This step's ray hits of each member (broadcast with its next message)."""
-        self.hits = [h if len(h) else None for h in hits]
+        self.hits = {i: h for i, h in enumerate(hits) if len(h)}
 
     @property
     def events(self) -> list[Event]:
@@ -216,26 +230,30 @@ class LeaderFollower(ReferenceSource):
         """The rescue manoeuvres the leading member planned (final plans)."""
         return list(self.mission.detours)
 
-    def _advance_mission(self, t: float, leaders: np.ndarray, alive: np.ndarray,
-                         active: np.ndarray) -> None:
-        """The leading member feeds its map and advances the mission by one step."""
-        running = np.flatnonzero(active)
-        if running.size == 0:
+    def _advance_mission(self, t: float, leaders: np.ndarray, active: np.ndarray,
+                         first: int | None) -> None:
+        """The leading member (of the first running member) feeds its map and advances the
+        mission by one step."""
+        if first is None:
             return
-        L = int(leaders[running[0]])
-        own = self.link.payload_of(L, L)
+        L = int(leaders[first])
+        link = self.link
+        own = link.payload_of(L, L)
         if own is not None and own.hits is not None:
             self.mission.observe(own.hits)
-        for j in np.flatnonzero(alive[L]):
-            heard = self.link.payload_of(L, j)
-            stamp = self.link.stamp_s[L, j]
-            if j != L and heard is not None and heard.hits is not None \
-                    and stamp > self._consumed[L, j]:
-                self.mission.observe(heard.hits)
-                self._consumed[L, j] = stamp
+        alive, heard_W = self._row(L, active)
+        senders = [j for j in link.payload_senders() if j != L and alive[j]]
+        if senders:
+            stamps = link.stamps(np.full(len(senders), L), np.array(senders))
+            for j, stamp in zip(senders, stamps.tolist(), strict=True):
+                heard = link.payload_of(L, j)
+                if heard is not None and heard.hits is not None \
+                        and stamp > self._consumed.get((L, j), -np.inf):
+                    self.mission.observe(heard.hits)
+                    self._consumed[L, j] = stamp
         table = self.tables.get(L)
         half = 0.0 if table is None else table.half_width(self.n)
-        self.mission.advance(t, self.dt, self.link.p_W[L][alive[L]], half)
+        self.mission.advance(t, self.dt, heard_W[alive], half)
 
     def telemetry(self) -> dict[str, np.ndarray]:
         """Per-step values for the log: ideal slots (truth) and the team's leader."""
@@ -243,11 +261,11 @@ class LeaderFollower(ReferenceSource):
 
     # ------------------------------------------------------------------------------ leader
 
-    def _lead(self, t: float, me: int, heard: np.ndarray, mission_p: np.ndarray,
-              mission_v: np.ndarray) -> SlotTable:
+    def _lead(self, t: float, me: int, heard: np.ndarray, heard_W: np.ndarray,
+              mission_p: np.ndarray, mission_v: np.ndarray) -> SlotTable:
         """The leader's bookkeeping; returns its (possibly new) slot table."""
         me = int(me)
-        members = (me, *(int(j) for j in self.order if heard[j] and j != me))
+        members = self._members_heard(me, heard)
         old = self.tables.get(me)
         inherited = self.last_table[me]
         if inherited is not None and (old is None or inherited.t0_s > old.t0_s):
@@ -282,9 +300,18 @@ class LeaderFollower(ReferenceSource):
             return old
         if reshape is not None:
             self.shape = reshape
-        positions = self.link.p_W[me]
-        self.tables[me] = self._assign(t, me, members, positions, mission_p, old, self.shape)
+        self.tables[me] = self._assign(t, me, members, heard_W, mission_p, old, self.shape)
         return self.tables[me]
+
+    def _members_heard(self, me: int, heard: np.ndarray) -> tuple[int, ...]:
+        """``me`` and the members it hears, in slot order (the same tuple while unchanged)."""
+        cached = self._members
+        if cached is not None and cached[0] == me and np.array_equal(cached[1], heard):
+            return cached[2]
+        seen = self.order[heard[self.order]]
+        members = (me, *seen[seen != me].tolist())
+        self._members = (me, heard.copy(), members)
+        return members
 
     def _assign(self, t: float, me: int, members: tuple[int, ...], positions: np.ndarray,
                 mission_p: np.ndarray, old: SlotTable | None, shape: str,
@@ -360,36 +387,42 @@ class LeaderFollower(ReferenceSource):
 
     # ------------------------------------------------------------------------------ helpers
 
-    def _move_carrots(self, aim: np.ndarray, v_ff: np.ndarray, alive: np.ndarray,
-                      active: np.ndarray) -> np.ndarray:
+    def _move_carrots(self, aim: np.ndarray, v_ff: np.ndarray, active: np.ndarray
+                      ) -> np.ndarray:
         """Rate-limited references with Reynolds separation; returns their velocities."""
-        v_sep = fm.separation_push(self.link.p_W, alive, self.r_sep, self.k_sep)
-        v_cmd = v_ff + self.k_pull * (aim - self.carrot) + v_sep
-        v_cmd[:, 2] = 0.0
-        speed = np.linalg.norm(v_cmd[:, :2], axis=1)
-        scale = np.minimum(1.0, self.plan.max_speed_mps / np.maximum(speed, 1e-12))
-        v_cmd[:, :2] *= scale[:, None]
-        v_cmd[~active] = 0.0
-        self.carrot[:, :2] += v_cmd[:, :2] * self.dt
-        self.carrot[:, 2] = aim[:, 2]
-        return v_cmd
+        if self.n > 1:  # the neighbours each member hears inside the reach
+            v_sep = self.link.separation(active, self.r_sep, self.k_sep)
+        else:
+            v_sep = np.zeros((1, 3))
+        # kernels.move_carrots_reference: pull, feed-forward and push, speed-limited.
+        return kernels.move_carrots(v_ff, aim, self.carrot, v_sep, active, self.k_pull,
+                                    self.plan.max_speed_mps, self.dt)
 
-    def _leaders(self, alive: np.ndarray, active: np.ndarray) -> np.ndarray:
-        """Who each member follows, from its own view only (:func:`succession`)."""
-        return succession(self.believed_leader, alive, active, self.last_table)
+    def _leaders(self, active: np.ndarray) -> np.ndarray:
+        """Who each member follows, from its own view only (:func:`succession_from`)."""
+        believed = self.believed_leader
+        if self._uniform is not None and self.link.heard_by_all(self._uniform):
+            return believed  # everyone follows one leader, whom everyone hears
+        lost = active & ~self.link.hears(self._ids, believed)
+        if not lost.any():
+            return believed
+        # (A lost member is running, so its row is what its radio hears.)
+        out = succession_from(believed, lost, self.link.alive_row, self.last_table)
+        self._uniform = int(out[0]) if (out == out[0]).all() else None
+        return out
 
-    def _note_leader_changes(self, t: float, leaders: np.ndarray, active: np.ndarray) -> None:
-        running = np.flatnonzero(active)
-        if running.size == 0:
+    def _note_leader_changes(self, t: float, leaders: np.ndarray, first: int | None) -> None:
+        if first is None:
             return
-        team_leader = int(leaders[running[0]])
+        team_leader = int(leaders[first])
         if team_leader != self.team_leader:
             self._events.append(Event(t, "leader_change", team_leader,
                                      f"drone {team_leader} takes the lead from drone "
                                      f"{self.team_leader}"))
             self.team_leader = team_leader
 
-    def _ideal_slots(self, t: float, state: TeamState, active: np.ndarray) -> None:
+    def _ideal_slots(self, t: float, state: TeamState, active: np.ndarray, all_active: bool,
+                     altitude_m: float) -> None:
         """Where each member should be given the true leader state (for metrics only)."""
         L = self.team_leader
         msg = self.messages.get(L)
@@ -397,6 +430,13 @@ class LeaderFollower(ReferenceSource):
         if msg is None:
             return
         has, off, _, _ = msg.table.at(t, self.n)
-        mates = np.flatnonzero(has & active & (np.arange(self.n) != L))
+        cached = self._mates
+        if all_active and cached is not None and cached[0] is msg.table and cached[1] == L:
+            mates = cached[2]
+        else:
+            mates = (has & active & (self._ids != L)).nonzero()[0]
+            self._mates = (msg.table, L, mates) if all_active else None
+        if mates.size == 0:
+            return
         self.slot_W[mates] = state.p_W[L] + fm.rotate(off[mates] - off[L], msg.heading_rad)
-        self.slot_W[mates, 2] = self.mission.leader(t).p_W[0, 2] + off[mates, 2]
+        self.slot_W[mates, 2] = altitude_m + off[mates, 2]

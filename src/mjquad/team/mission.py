@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 from mjquad.state import Reference
@@ -33,6 +35,8 @@ class Mission:
         self.seg_len = np.linalg.norm(seg, axis=1)
         self.cum_len = np.concatenate([[0.0], np.cumsum(self.seg_len)])
         self.seg_dir = seg / np.maximum(self.seg_len, 1e-12)[:, None]
+        self._cum = self.cum_len.tolist()
+        self._length = float(self.cum_len[-1])
         self.speed = float(speed_mps)
         self.depart_s = float(depart_s)
         self.yaw_rad = float(yaw_rad)
@@ -40,7 +44,7 @@ class Mission:
     @property
     def length_m(self) -> float:
         """Length of the horizontal path, m."""
-        return float(self.cum_len[-1])
+        return self._length
 
     @property
     def end_time_s(self) -> float:
@@ -65,8 +69,8 @@ class Mission:
         """Point (3,) and unit direction (3,) of the path at arc length ``s_m`` (clamped)."""
         if self.seg_len.size == 0:
             return self.points[0].copy(), np.array([np.cos(self.yaw_rad), np.sin(self.yaw_rad), 0])
-        s = float(np.clip(s_m, 0.0, self.length_m))
-        k = min(int(np.searchsorted(self.cum_len, s, side="right") - 1), self.seg_len.size - 1)
+        s = min(max(float(s_m), 0.0), self._length)
+        k = min(bisect.bisect_right(self._cum, s) - 1, self.seg_len.size - 1)
         return self.points[k] + self.seg_dir[k] * (s - self.cum_len[k]), self.seg_dir[k].copy()
 
     def project(self, p_xy: np.ndarray, s_from: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

@@ -6,6 +6,7 @@ Offsets are in the formation (leader) frame: x forward along the course, y left,
 from __future__ import annotations
 
 import bisect
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -167,18 +168,42 @@ class SlotTable:
         has, knots = self._knots(n)
         last = self._last
         if last is not None and last[0] == t_s:
-            return last[1]
-        p, s, rate, acc = self._phase(t_s)
+            return last[2]
+        phase = self._phase(t_s)
+        if last is not None and last[1] == phase:  # e.g. no transition in progress
+            self._last = (t_s, phase, last[2], last[3])
+            return last[2]
+        p, s, rate, acc = phase
         old, new = knots[p], knots[p + 1]
         step = new - old
         out = (has, (1.0 - s) * old + s * new, rate * step, acc * step)
-        self._last = (t_s, out)
+        self._last = (t_s, phase, out, None)
         return out
+
+    def at_stacked(self, t_s: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`at` as (has_slot (n,), (offsets, rates, accelerations) stacked (3, n, 3))."""
+        out = self.at(t_s, n)
+        last = self._last
+        if last[3] is None:
+            last = self._last = (*last[:3], np.stack(out[1:]))
+        return out[0], last[3]
 
     def half_width(self, n: int) -> float:
         """Largest lateral offset at any knot of the transition, m."""
         self._knots(n)
         return self._half_width
+
+    def succession_distance(self, n: int) -> np.ndarray:
+        """Each member's horizontal distance from slot 0 once the transition is over, rounded
+        to the micrometre (inf without a slot), (n,) m: the succession rule's ranking."""
+        cached = getattr(self, "_succession", None)
+        if cached is None or len(cached) != n:
+            cached = np.full(n, np.inf)
+            for j in self.knots_B:
+                if j < n:
+                    cached[j] = round(float(np.linalg.norm(self.target_B(j)[:2])), 6)
+            self._succession = cached
+        return cached
 
     def reach(self, n: int) -> float:
         """Largest horizontal distance of an offset from the formation origin at any knot, m."""
@@ -219,32 +244,49 @@ class Broadcast(NamedTuple):
 
 
 def succession(believed: np.ndarray, alive: np.ndarray, active: np.ndarray,
-               last_table: list[SlotTable | None]) -> np.ndarray:
+               last_table) -> np.ndarray:
     """Who each member follows, from its own view only (the succession rule), (N,) ints.
 
     A member keeps its leader while it hears it. Once the leader is lost it follows the member
     whose slot in the last slot table it received lies nearest the leader's slot (ties to the
     lower index), so the new leader has the shortest way into slot 0; with no table, the
-    lowest index it hears.
+    lowest index it hears. The dense form: the guidance calls :func:`succession_from` with
+    what its radio reports.
 
     Args:
         believed: Each member's leader so far, (N,).
         alive: Row i hears column j, (N, N) bool.
         active: Running members, (N,) bool.
-        last_table: The last slot table each member followed (None if none).
+        last_table: The last slot table each member followed (None if none), length N.
+    """
+    n = len(believed)
+    lost = active & ~alive[np.arange(n), believed]
+    return succession_from(believed, lost, lambda i: alive[i], last_table)
+
+
+def succession_from(believed: np.ndarray, lost: np.ndarray,
+                    alive_row: Callable[[int], np.ndarray], last_table) -> np.ndarray:
+    """:func:`succession` given which members lost their leader and, for those, whom they hear.
+
+    Args:
+        believed: Each member's leader so far, (N,).
+        lost: Running members that no longer hear their leader, (N,) bool.
+        alive_row: Receiver i -> (N,) bool, whom it hears.
+        last_table: The last slot table each member followed (None if none), length N.
     """
     n = len(believed)
     out = believed.copy()
-    lost = active & ~alive[np.arange(n), out]
-    for i in np.flatnonzero(lost):
+    ids = np.arange(n)
+    for i in np.flatnonzero(lost).tolist():
         L = int(out[i])
         table = last_table[i]
-        candidates = [j for j in range(n) if alive[i, j] and j != L]
-        slotted = [j for j in candidates if table is not None and table.has(j)]
-        if slotted:
-            dist = [round(float(np.linalg.norm(table.target_B(j)[:2])), 6) for j in slotted]
-            out[i] = slotted[int(np.lexsort((slotted, dist))[0])]
-        else:
-            out[i] = min(candidates) if candidates else i
+        candidates = alive_row(i) & (ids != L)
+        if table is not None:
+            dist = table.succession_distance(n)
+            slotted = candidates & np.isfinite(dist)
+            if slotted.any():
+                d = np.where(slotted, dist, np.inf)
+                out[i] = int(np.flatnonzero(d == d.min())[0])
+                continue
+        out[i] = int(np.argmax(candidates)) if candidates.any() else i
     return out
-
