@@ -10,7 +10,9 @@ consume.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -41,8 +43,10 @@ from mjquad.io.scenario import Scenario, ScenarioError
 from mjquad.io.stream import StreamConfig, StreamLog
 from mjquad.parts import Episode, TeamParts
 from mjquad.physics.arena import TeamArena
+from mjquad.physics.mjcf_tree import gc_paused
 from mjquad.physics.rotations import quat_from_euler_zyx
 from mjquad.physics.vehicle import VehicleParams
+from mjquad.resources import os4_model_path
 from mjquad.state import TeamState
 from mjquad.task import DivergenceError, TeamTask
 from mjquad.team import formation
@@ -111,6 +115,26 @@ def hull_radius_m(model: mujoco.MjModel, body_id: int) -> float:
     return r
 
 
+class CompiledOnceEnvironment(composer.Environment):
+    """A composer Environment that compiles the task's MJCF once, at construction.
+
+    The task never edits the MJCF between episodes, so no reset recompiles it
+    (``recompile_mjcf_every_episode=False``); and the first reset does not compile it a second
+    time either, as the base class would (for 100 drones each compile is about 0.15 s of
+    writing the tree out as XML). Everything else is composer's: the first reset still runs
+    the episode hooks inside ``physics.reset_context()`` on the physics compiled here.
+    """
+
+    def __init__(self, task: composer.Task, **kwargs: Any) -> None:
+        kwargs.setdefault("recompile_mjcf_every_episode", False)
+        super().__init__(task, **kwargs)
+        if not self._recompile_mjcf_every_episode:
+            # The base class compiled in __init__ and would compile the same model again at the
+            # first reset, after the initialize_episode_mjcf hooks, which TeamTask and its
+            # entities do not define.
+            self._mjcf_never_compiled = False
+
+
 def compile_arena(arena: TeamArena) -> mjcf.Physics:
     """Compiles the arena's MJCF into a Physics (what the builder reads parameters from)."""
     return mjcf.Physics.from_mjcf_model(arena.mjcf_model)
@@ -128,6 +152,49 @@ def vehicle_params(physics: mjcf.Physics, arena: TeamArena) -> VehicleParams:
         if VehicleParams.from_physics(physics, d).mass_kg != params.mass_kg:
             raise ValueError("all team members must be the same vehicle")
     return params
+
+
+@dataclass(frozen=True)
+class VehicleProbe:
+    """What the builder reads off one vehicle compiled alone in the world's options.
+
+    Attributes:
+        params: The vehicle parameters.
+        landed_height_m: Height of the body origin standing level on the floor, m.
+        hull_radius_m: Horizontal radius of the collision hull, m.
+    """
+
+    params: VehicleParams
+    landed_height_m: float
+    hull_radius_m: float
+
+
+def vehicle_probe(timestep_s: float, integrator: str,
+                  linear_transmission: bool = True) -> VehicleProbe:
+    """Parameters, landed height and hull of the shipped vehicle in these world options.
+
+    Every team member is built from the same file, so one vehicle compiled alone in a probe
+    arena says it all (compiling the whole team here would cost as much as the environment's
+    own compile). The probe is compiled once per process for each (timestep, integrator,
+    transmission) and version of the vehicle file; each call returns its own copy.
+    """
+    path = os4_model_path()
+    probe = _vehicle_probe_cached(float(timestep_s), str(integrator), bool(linear_transmission),
+                                  str(path), path.stat().st_mtime_ns)
+    return copy.deepcopy(probe)
+
+
+@functools.lru_cache(maxsize=32)
+def _vehicle_probe_cached(timestep_s: float, integrator: str, linear_transmission: bool,
+                          path: str, mtime_ns: int) -> VehicleProbe:
+    arena = TeamArena(n_drones=1, physics_timestep_s=timestep_s, integrator=integrator,
+                      linear_transmission=linear_transmission, model_path=path)
+    physics = compile_arena(arena)
+    model = physics.model.ptr
+    base_id = model.body(arena.drones[0].mjcf_model.model + "/").id
+    return VehicleProbe(params=vehicle_params(physics, arena),
+                        landed_height_m=landed_height_m(model, base_id),
+                        hull_radius_m=hull_radius_m(model, base_id))
 
 
 def build(sc: Scenario, *, controller: str | None = None, gains: str | None = None,
@@ -159,21 +226,12 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     heading0 = (float(np.arctan2(mission.seg_dir[0][1], mission.seg_dir[0][0]))
                 if len(mission.seg_dir) else route.yaw_rad)
     offsets = formation.rotate(initial_slots_B(sc), heading0)
-    # Parameters, hull and landed height from one vehicle compiled alone in the same world
-    # options (every member is built from the same file): compiling the whole team here would
-    # cost as much as the environment's own compile.
-    probe_arena = TeamArena(n_drones=1, physics_timestep_s=sc.physics.timestep_s,
-                            integrator=sc.physics.integrator,
-                            linear_transmission=linear_transmission)
-    physics = compile_arena(probe_arena)
-    params = vehicle_params(physics, probe_arena)
-    model = physics.model.ptr
-    base_id = model.body(probe_arena.drones[0].mjcf_model.model + "/").id
+    probe = vehicle_probe(sc.physics.timestep_s, sc.physics.integrator, linear_transmission)
+    params, hull = probe.params, probe.hull_radius_m
     # Standing on the floor below the start of each slot, rotors at rest.
-    z0 = landed_height_m(model, base_id) + 1e-4
+    z0 = probe.landed_height_m + 1e-4
     start = np.column_stack([np.broadcast_to(sc.mission.start_m, (n, 2)) + offsets[:, :2],
                              np.full(n, z0)])
-    hull = hull_radius_m(model, base_id)
     for k, ob in enumerate(sc.obstacles):
         inside = np.flatnonzero(metrics_mod.obstacle_distance(start, ob) <= hull)
         if inside.size:
@@ -195,15 +253,13 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     task = TeamTask(arena, built_parts, episode,
                     control_timestep_s=sc.physics.control_timestep_s,
                     guidance_timestep_s=guidance_period_s(sc))
-    env = composer.Environment(
-        # Half a control step below the duration, so float round-off cannot add a step.
-        task, time_limit=sc.duration_s - 0.5 * sc.physics.control_timestep_s,
-        random_state=seed, raise_exception_on_physics_error=True,
-        strip_singleton_obs_buffer_dim=True,
-        # The task never edits the MJCF per episode: compile once here, not at every reset
-        # (for 100 drones a recompile is half a second of writing the tree out as XML).
-        recompile_mjcf_every_episode=False,
-    )
+    with gc_paused():  # writing a large world out as XML: see gc_paused
+        env = CompiledOnceEnvironment(
+            # Half a control step below the duration, so float round-off cannot add a step.
+            task, time_limit=sc.duration_s - 0.5 * sc.physics.control_timestep_s,
+            random_state=seed, raise_exception_on_physics_error=True,
+            strip_singleton_obs_buffer_dim=True,
+        )
     return Built(sc, kind, env, task, arena, built_parts, episode, route, mission, offsets,
                  hull)
 

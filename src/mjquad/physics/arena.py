@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 from dm_control import composer
 
+from mjquad.physics.mjcf_tree import gc_paused
 from mjquad.physics.vehicle import Quadrotor
 from mjquad.state import Obstacle
 
@@ -36,6 +37,7 @@ class TeamArena(composer.Arena):
         model_path=None,
         floor_size_m: float = 500.0,
         name: str = "team_arena",
+        cached_vehicle: bool = True,
     ) -> None:
         """Builds the arena.
 
@@ -50,6 +52,9 @@ class TeamArena(composer.Arena):
             model_path: Vehicle MJCF; defaults to the shipped `os4.xml`.
             floor_size_m: Half-extent of the floor plane, m.
             name: Model name.
+            cached_vehicle: Copy the vehicle tree parsed once per process (see
+                :class:`~mjquad.physics.vehicle.Quadrotor`; the same compiled model). False
+                parses the file once per drone (the reference path).
 
         Raises:
             ValueError: on a non-positive size or timestep, or an unknown integrator.
@@ -82,18 +87,20 @@ class TeamArena(composer.Arena):
         self._obstacle_geoms = [
             _add_obstacle(root.worldbody, k, ob) for k, ob in enumerate(self._obstacles)
         ]
-        self._drones = [
-            Quadrotor(name=f"drone{i}", linear_transmission=linear_transmission,
-                      visual_geoms=visual_geoms, model_path=model_path)
-            for i in range(n_drones)
-        ]
-        # Default pose (qpos0): a grid 2 m apart, 1 m up, so nothing overlaps before the task
-        # places the team.
-        side = int(np.ceil(np.sqrt(n_drones)))
-        self._frames = [
-            drone.attach_free(self, (2.0 * (i % side), 2.0 * (i // side), 1.0))
-            for i, drone in enumerate(self._drones)
-        ]
+        with gc_paused():
+            self._drones = [
+                Quadrotor(name=f"drone{i}", linear_transmission=linear_transmission,
+                          visual_geoms=visual_geoms, model_path=model_path,
+                          cached=cached_vehicle)
+                for i in range(n_drones)
+            ]
+            # Default pose (qpos0): a grid 2 m apart, 1 m up, so nothing overlaps before the
+            # task places the team.
+            side = int(np.ceil(np.sqrt(n_drones)))
+            self._frames = [
+                drone.attach_free(self, (2.0 * (i % side), 2.0 * (i // side), 1.0))
+                for i, drone in enumerate(self._drones)
+            ]
 
     @property
     def drones(self) -> list[Quadrotor]:

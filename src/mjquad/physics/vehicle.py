@@ -17,7 +17,6 @@ from the same ctrl. The tests check that both forms step identically.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import mujoco
 import numpy as np
 from dm_control import composer, mjcf
 
+from mjquad.physics import vehicle_file
 from mjquad.resources import os4_model_path
 
 ROTORS = 4
@@ -44,6 +44,7 @@ class Quadrotor(composer.Entity):
         model_path: str | Path | None = None,
         linear_transmission: bool = True,
         visual_geoms: bool = True,
+        cached: bool = True,
     ) -> None:
         """Builds the entity.
 
@@ -57,9 +58,17 @@ class Quadrotor(composer.Entity):
             linear_transmission: Re-express site transmissions on the free joint (see module doc).
             visual_geoms: Keep the visual-only geoms (class ``visual``); they matter only for
                 MuJoCo rendering, and cost kinematics time in large teams.
+            cached: Copy a tree parsed once per process and file version (see
+                :func:`~mjquad.physics.vehicle_file.template`; the same compiled model).
+                False parses and processes the file for this entity alone (the reference
+                path the tests compare against).
         """
         path = Path(model_path) if model_path is not None else os4_model_path()
-        self._mjcf_root, inertial = _processed(str(path), visual_geoms)
+        if cached:
+            template = vehicle_file.template(str(path), path.stat().st_mtime_ns, visual_geoms)
+            self._mjcf_root, inertial = template.copy(), template.inertial
+        else:
+            self._mjcf_root, inertial = vehicle_file.processed_tree(str(path), visual_geoms)
         self._mjcf_root.model = name
         self._linear_transmission = linear_transmission
         self._inertial = dict(inertial)
@@ -80,7 +89,7 @@ class Quadrotor(composer.Entity):
         ]
         if missing:
             raise ValueError(f"{path}: missing elements {missing}")
-        self._site_frames = _site_frames_cached(str(path), path.stat().st_mtime_ns)
+        self._site_frames = vehicle_file.site_frames(str(path), path.stat().st_mtime_ns)
         # Spin from the drag gear as written (site frame): the drag torque opposes the spin.
         spin = [-np.sign(float(a.gear[5])) if a.gear is not None else 0.0 for a in self._drag]
         if 0.0 in spin:
@@ -169,66 +178,6 @@ class Quadrotor(composer.Entity):
         Under linear transmission this part is applied through ``xfrc_applied`` by the task.
         """
         return self._force_dir_B.copy()
-
-
-
-def _processed(path: str, visual_geoms: bool) -> tuple[mjcf.RootElement, dict]:
-    """The vehicle file parsed and flattened (see :meth:`Quadrotor._build`), and the base
-    body's inertial attributes. (A deep copy of one parsed tree costs as much as parsing.)"""
-    path = Path(path)
-    root = mjcf.from_path(str(path))
-    base = root.find("body", "base")
-    if base is None:
-        raise ValueError(f"{path}: the vehicle's root body must be named 'base'")
-    joints = base.find_all("joint")
-    if len(joints) != 1 or joints[0].tag != "freejoint":
-        raise ValueError(f"{path}: the vehicle must have exactly one joint, a freejoint")
-    for attr in ("pos", "quat", "euler", "axisangle", "xyaxes", "zaxis"):
-        v = getattr(base, attr)
-        if v is not None and not np.allclose(v, [0, 0, 0] if attr != "quat" else [1, 0, 0, 0]):
-            raise ValueError(f"{path}: body 'base' must have no {attr} (got {list(v)})")
-    if base.find_all("body"):
-        raise ValueError(f"{path}: body 'base' must have no child bodies")
-    if base.inertial is None:
-        raise ValueError(f"{path}: body 'base' needs an explicit <inertial>")
-    inertial = base.inertial.get_attributes()
-    childclass = base.childclass
-    referrers = [
-        (el, el.site.name) for el in root.find_all("actuator") + root.find_all("sensor")
-        if getattr(el, "site", None) is not None
-    ]
-    moved: dict[str, mjcf.Element] = {}
-    for child in list(base.all_children()):
-        if child.tag in ("inertial", "freejoint", "joint"):
-            continue
-        attrs = child.get_attributes()
-        child_name = child.name
-        child.remove()
-        if "dclass" not in attrs and childclass is not None:
-            attrs["dclass"] = childclass
-        dclass = attrs.get("dclass")
-        if child.tag == "geom" and not visual_geoms and dclass is not None \
-                and dclass.dclass == "visual":
-            continue
-        moved[child_name] = root.worldbody.add(child.tag, **attrs)
-    base.remove()
-    for element, site_name in referrers:
-        element.site = moved[site_name]
-    for key in root.find_all("key"):
-        key.remove()
-    return root, inertial
-
-
-@functools.lru_cache(maxsize=16)
-def _site_frames_cached(path: str, mtime_ns: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Body-frame position (3,) and orientation (3, 3) of every site of the standalone model."""
-    model = mujoco.MjModel.from_xml_path(path)
-    frames = {}
-    for i in range(model.nsite):
-        R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, model.site_quat[i])
-        frames[model.site(i).name] = (model.site_pos[i].copy(), R.reshape(3, 3))
-    return frames
 
 
 @dataclass(frozen=True)

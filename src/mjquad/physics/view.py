@@ -17,23 +17,23 @@ class TeamView:
     """Index maps between the team's ``(N, ...)`` arrays and one compiled MuJoCo world."""
 
     def __init__(self, physics: mjcf.Physics, drones: list[Quadrotor]) -> None:
+        n = self.n = len(drones)
+        # One bind per kind of element for the whole team (a bind per drone costs more in
+        # dm_control's per-call overhead than in the name look-ups themselves).
         joints = physics.bind([d.root_joint for d in drones])
-        self.n = len(drones)
         self.qpos_idx = joints.qposadr[:, None] + np.arange(7)
         self.qvel_idx = joints.dofadr[:, None] + np.arange(6)
-        self.body_ids = np.array([physics.bind(d.base).element_id for d in drones])
-        self.rotor_site_ids = np.array(
-            [physics.bind(d.rotor_sites).element_id for d in drones]
-        ).reshape(self.n, ROTORS)
-        self.thrust_ids = np.array(
-            [physics.bind(d.thrust_actuators).element_id for d in drones]
-        ).reshape(self.n, ROTORS)
-        self.drag_ids = np.array(
-            [physics.bind(d.drag_actuators).element_id for d in drones]
-        ).reshape(self.n, ROTORS)
-        self.geom_ids = [
-            np.flatnonzero(physics.model.geom_bodyid == b) for b in self.body_ids
-        ]
+        self.body_ids = np.array(physics.bind([d.base for d in drones]).element_id).reshape(n)
+        self.rotor_site_ids = self._ids(physics, [d.rotor_sites for d in drones])
+        self.thrust_ids = self._ids(physics, [d.thrust_actuators for d in drones])
+        self.drag_ids = self._ids(physics, [d.drag_actuators for d in drones])
+        self.geom_ids = _geoms_by_body(physics.model.geom_bodyid, self.body_ids)
+
+    @staticmethod
+    def _ids(physics: mjcf.Physics, per_drone: list[list]) -> np.ndarray:
+        """Element ids of ROTORS elements per drone, (N, ROTORS)."""
+        flat = [e for elements in per_drone for e in elements]
+        return np.array(physics.bind(flat).element_id).reshape(len(per_drone), ROTORS)
 
     def state(self, physics: mjcf.Physics) -> TeamState:
         """The team's current state (copies), read from qpos/qvel."""
@@ -54,3 +54,15 @@ class TeamView:
     def rotor_height(self, physics: mjcf.Physics) -> np.ndarray:
         """World height of each rotor hub, (N, 4), m."""
         return physics.data.site_xpos[self.rotor_site_ids, 2]
+
+
+def _geoms_by_body(geom_bodyid: np.ndarray, body_ids: np.ndarray) -> list[np.ndarray]:
+    """Ascending geom ids of each body in `body_ids` (``flatnonzero(geom_bodyid == b)`` for
+    each b), in one pass over the geoms instead of one per body."""
+    owner = np.full(int(max(geom_bodyid.max(initial=0), body_ids.max(initial=0))) + 1, -1)
+    owner[body_ids] = np.arange(len(body_ids))
+    drone_of_geom = owner[geom_bodyid]
+    geoms = np.flatnonzero(drone_of_geom >= 0)
+    order = geoms[np.argsort(drone_of_geom[geoms], kind="stable")]
+    counts = np.bincount(drone_of_geom[geoms], minlength=len(body_ids))
+    return np.split(order, np.cumsum(counts)[:-1])
