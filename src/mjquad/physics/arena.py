@@ -23,6 +23,12 @@ class TeamArena(composer.Arena):
     ``<option>`` is dropped by MuJoCo). MuJoCo's own fluid model is switched off (density and
     viscosity 0) because the body drag of :mod:`mjquad.physics.aero` is the model used; air density
     and wind are therefore world properties held by the task's aerodynamics.
+
+    MuJoCo's sensor stage is switched off by default (``mujoco_sensors=False``): the vehicle's
+    gyro and accelerometer stay in the model, but nothing in the simulation reads
+    ``sensordata`` (:mod:`mjquad.physics.sensors` samples the state), and the accelerometer
+    alone makes every ``mj_step`` run ``mj_rnePostConstraint`` for all bodies (15-18 % of a
+    team's step). The dynamics are the same either way: sensors do not act on the state.
     """
 
     def _build(
@@ -38,6 +44,7 @@ class TeamArena(composer.Arena):
         floor_size_m: float = 500.0,
         name: str = "team_arena",
         cached_vehicle: bool = True,
+        mujoco_sensors: bool = False,
     ) -> None:
         """Builds the arena.
 
@@ -55,6 +62,7 @@ class TeamArena(composer.Arena):
             cached_vehicle: Copy the vehicle tree parsed once per process (see
                 :class:`~mjquad.physics.vehicle.Quadrotor`; the same compiled model). False
                 parses the file once per drone (the reference path).
+            mujoco_sensors: Compute the model's MuJoCo sensors (``sensordata``) at every step.
 
         Raises:
             ValueError: on a non-positive size or timestep, or an unknown integrator.
@@ -72,6 +80,8 @@ class TeamArena(composer.Arena):
         root.option.gravity = (0.0, 0.0, -9.81)
         root.option.density = 0.0
         root.option.viscosity = 0.0
+        if not mujoco_sensors:
+            root.option.flag.sensor = "disable"
         root.visual.headlight.ambient = (0.4, 0.4, 0.4)
         root.visual.map.zfar = 5000.0
         root.asset.add(
