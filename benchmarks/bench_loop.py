@@ -8,7 +8,7 @@ ratio, and where one control step's wall time goes:
 
     physics    MuJoCo's own stepping: the run's steps at the bare mj_step rate
     substep    the per-physics-step work of the task: thrust, aerodynamics, ctrl/xfrc, motor lag
-    control    sensors, controller and mixer
+    control    sensors (measure and observe), controller and mixer
     guidance   the reference source: radio, leader-follower, formation, avoidance
     logging    the per-step sample log
     other      composer's own step (observables, hooks), checks, contacts
@@ -39,6 +39,7 @@ from mjquad import sim
 from mjquad.io import scenario
 from mjquad.io.log import TrajectoryLog
 from mjquad.io.stream import StreamConfig
+from mjquad.physics.mixer import Mixer
 from mjquad.team.reference import ReferenceSource, WrappedReference
 
 PHASES = ("physics", "substep", "control", "guidance", "logging", "other")
@@ -124,9 +125,17 @@ def run_one(n: int, args) -> dict:
     ctrl = built.parts.controller
     ctrl.compute = timers.wrap("control", ctrl.compute)
     task.set_episode(reference=ref)
-    task.fused = not args.reference
+    compiled = not args.reference
+    task.fused = compiled
+    ctrl.compiled = compiled
     task.before_substep = timers.wrap("substep", task.before_substep)
-    task.mixer.speeds_from_u = timers.wrap("control", task.mixer.speeds_from_u)
+    mix = Mixer.speeds_from_u  # the task makes its mixer at reset: time the method
+
+    def timed_mix(mixer, *a, **kw):
+        mixer.compiled = compiled
+        return mix(mixer, *a, **kw)
+
+    Mixer.speeds_from_u = timers.wrap("control", timed_mix)
 
     def timed_log(k: int) -> TrajectoryLog:
         log = TrajectoryLog(k)
@@ -135,8 +144,13 @@ def run_one(n: int, args) -> dict:
 
     task.log_factory = timed_log
     sensors = built.parts.sensors
+    sensors.compiled = compiled
     sensors.measure = timers.wrap("control", sensors.measure)
-    result = sim.execute(built)
+    sensors.observe = timers.wrap("control", sensors.observe)
+    try:
+        result = sim.execute(built)
+    finally:
+        Mixer.speeds_from_u = mix
     wall = result.wall_time_s
     model = built.env.physics.model.ptr
     bare = bare_rate(model, task, min(result.physics_steps, 20000))
@@ -161,11 +175,12 @@ def main() -> None:
     ap.add_argument("--record", action="store_true",
                     help="also time the streamed run without and with the .rrd")
     ap.add_argument("--reference", action="store_true",
-                    help="the numpy reference path per physics step instead of the fused kernel")
+                    help="the numpy reference paths (substep, controller, mixer, sensors) "
+                         "instead of the compiled kernels")
     args = ap.parse_args()
     print(f"free mission in a wedge, {args.duration:g} s simulated, physics {args.dt} s, "
           f"control {args.control_dt} s, guidance {args.guidance_dt or args.control_dt} s, "
-          f"{'numpy reference' if args.reference else 'fused'} substep")
+          f"{'numpy reference paths' if args.reference else 'compiled kernels'}")
     print(f"{'N':>4} {'build s':>8} {'loop x RT':>10} {'bare x RT':>10} {'ratio':>6}  "
           + " ".join(f"{p:>9}" for p in PHASES) + "   (% of the loop's wall time)")
     for n in args.sizes:

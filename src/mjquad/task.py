@@ -189,10 +189,14 @@ class TeamTask(composer.Task):
 
     def before_step(self, physics, action, random_state) -> None:
         parts = self.parts
-        t = float(physics.data.time)
+        if self._bound_rotors is not self.rotors:  # a new episode: bind its arrays once
+            self._bind(physics)
+        data = self._data
+        t = float(data.time)
         self._apply_failures(t)
         state = self.view.state(physics)
-        self._check_finite(t, state)
+        if not np.isfinite(data.qpos.sum() + data.qvel.sum()):  # one sum over the world
+            self._check_finite(t, state)  # (the state may have been edited between steps)
         meas = parts.sensors.measure(state, self.rotors.speed_rpm)
         parts.wind.step(self.cdt, state.v_W)
         if parts.obstacle_sensor.due():
@@ -224,8 +228,9 @@ class TeamTask(composer.Task):
         else:
             cmd = np.asarray(action, dtype=float).reshape(self.n, 4)
             u = self.mixer.u_from_thrust(thrust_poly.evaluate(self.params.thrust_poly, cmd))
-        cmd[~self.active] = 0.0
-        u[~self.active] = 0.0
+        if not self.active.all():
+            cmd[~self.active] = 0.0
+            u[~self.active] = 0.0
         self._u = u
         self._meas = meas
         self.rotors.command(cmd)
@@ -235,8 +240,8 @@ class TeamTask(composer.Task):
             self.apply_rotor_forces(physics)
             self.rotors.advance()
             return
-        if self._bound_rotors is not self.rotors:  # a new episode: bind its arrays once
-            self._bind_kernel(physics)
+        if self._bound_rotors is not self.rotors:  # called without before_step (tests)
+            self._bind(physics)
         pre, post = self._kernel_args
         thrust = np.empty((self.n, 4))
         if self._kernel.needs_wind:
@@ -251,25 +256,31 @@ class TeamTask(composer.Task):
         if self._drag_comp is not None:
             self._drag_comp.last_force_B = self._drag_out.copy()
 
-    def _bind_kernel(self, physics) -> None:
-        """The fused kernel's arguments of this episode: MuJoCo's data arrays (views that stay
-        valid while the compiled world lives), the index maps, the rotor state and the
-        constants; read once, not through dm_control's wrappers at every physics step."""
+    def _bind(self, physics) -> None:
+        """This episode's raw MuJoCo data (its arrays are views that stay valid while the
+        compiled world lives) and the fused kernel's arguments: the data arrays, the index
+        maps, the rotor state and the constants; read once, not through dm_control's wrappers
+        at every step."""
         data, view, rotors = physics.data.ptr, self.view, self.rotors
         self._data = data
         self._p_idx = view.qpos_idx[:, :3]
-        self._kernel_args = (
-            (data.xmat, data.qvel, data.site_xpos, data.ctrl, data.xfrc_applied, view.body_ids,
-             view.qvel_idx, view.rotor_site_ids, view.thrust_ids, view.drag_ids,
-             rotors.speed_rpm, rotors.cmd_rpm),
-            self._kernel.args())
+        if self._kernel is not None:
+            self._kernel_args = (
+                (data.xmat, data.qvel, data.site_xpos, data.ctrl, data.xfrc_applied,
+                 view.body_ids, view.qvel_idx, view.rotor_site_ids, view.thrust_ids,
+                 view.drag_ids, rotors.speed_rpm, rotors.cmd_rpm),
+                self._kernel.args())
         self._bound_rotors = rotors
 
     def after_step(self, physics, random_state) -> None:
         parts = self.parts
+        if self._bound_rotors is not self.rotors:
+            self._bind(physics)
         state = self.view.state(physics)
-        t = float(physics.data.time)
-        self._check_finite(t, state)
+        data = self._data
+        t = float(data.time)
+        if not np.isfinite(data.qpos.sum() + data.qvel.sum()):  # one sum over the world
+            self._check_finite(t, state)
         self._check_contacts(physics, t, state)
         if self.status == "completed" and parts.reference.status == "blocked":
             self._end("blocked", parts.reference.message, t, -1)

@@ -41,6 +41,9 @@ class RotorBank:
 
     def command(self, cmd_rpm: np.ndarray) -> None:
         """Sets new speed commands (N, 4) RPM, clipping to the measured range and counting."""
+        if cmd_rpm.min() >= self.lo_rpm and cmd_rpm.max() <= self.hi_rpm:  # nothing to clip
+            self.cmd_rpm[:] = cmd_rpm
+            return
         clipped = np.clip(cmd_rpm, self.lo_rpm, self.hi_rpm)
         self.speed_saturations += int(np.count_nonzero(np.abs(clipped - cmd_rpm) > 1e-9))
         self.cmd_rpm[:] = clipped
