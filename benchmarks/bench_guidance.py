@@ -1,6 +1,9 @@
 """Guidance-layer benchmark: time per guidance step for N = 1 ... 1000, new radio against the
 dense reference, in one run.
 
+The radio column is the default guidance (its common case on the fast path,
+:mod:`mjquad.team.fast_path`); "general" is the same with ``fast_path=False``.
+
 Flies the guidance layer alone (radio, leader-follower, formation, avoidance; no physics): a
 wedge of N on the ``free`` mission's path, each drone tracking its reference with a first-order
 lag (so the team moves, turns and keeps its formation as in a flight), for ``--steps`` guidance
@@ -39,24 +42,24 @@ DT_S = 0.01
 WARMUP_STEPS = 20
 
 
-def make_source(n: int, radio=Radio, latency_s: float = 0.0, loss: float = 0.0
-                ) -> tuple[LeaderFollower, np.ndarray]:
+def make_source(n: int, radio=Radio, latency_s: float = 0.0, loss: float = 0.0,
+                fast_path: bool = True) -> tuple[LeaderFollower, np.ndarray]:
     """A wedge of ``n`` on the ``free`` mission's path, and its start positions (n, 3) m."""
     mission = Mission(start_m=(0.0, 0.0), altitude_m=10.0,
                       waypoints_m=((60.0, 0.0), (60.0, 40.0), (0.0, 40.0)), speed_mps=2.0,
                       depart_s=0.0)
     plan = Plan(shape="wedge", spacing_m=10.0, max_speed_mps=5.0, separation_m=4.0)
     source = LeaderFollower(mission, plan, n, 0, LinkConfig(latency_s, loss, 0.5), DT_S,
-                            avoidance=AvoidanceConfig(), radio=radio)
+                            avoidance=AvoidanceConfig(), radio=radio, fast_path=fast_path)
     p_W = fm.slots("wedge", n, 10.0)
     p_W[:, 2] = 10.0
     return source, p_W
 
 
-def fly(n: int, steps: int, radio=Radio, latency_s: float = 0.0, loss: float = 0.0
-        ) -> tuple[float, np.ndarray]:
+def fly(n: int, steps: int, radio=Radio, latency_s: float = 0.0, loss: float = 0.0,
+        fast_path: bool = True) -> tuple[float, np.ndarray]:
     """Seconds spent in the reference source over ``steps`` steps, and the last references."""
-    source, p_W = make_source(n, radio, latency_s, loss)
+    source, p_W = make_source(n, radio, latency_s, loss, fast_path)
     v_W = np.zeros((n, 3))
     q, w = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)), np.zeros((n, 3))
     source.reset(np.random.default_rng(0), TeamState(p_W.copy(), q, v_W.copy(), w))
@@ -86,13 +89,16 @@ def main() -> None:
     args = ap.parse_args()
     print(f"guidance step, {args.steps} steps after {WARMUP_STEPS} warm-up, min of "
           f"{args.repeats}, latency {args.latency:g} s, loss {args.loss:g}")
-    print(f"{'N':>5} {'radio us/step':>14} {'us/drone':>9} {'dense us/step':>14} "
-          f"{'us/drone':>9} {'dense/radio':>12}")
+    print(f"{'N':>5} {'radio us/step':>14} {'us/drone':>9} {'general us':>11} "
+          f"{'general/fast':>13} {'dense us/step':>14} {'us/drone':>9} {'dense/radio':>12}")
     for n in args.sizes:
         steps = max(20, min(args.steps, args.steps * 100 // max(n, 1)))
         link = (args.latency, args.loss)
         new = min(fly(n, steps, Radio, *link)[0] for _ in range(args.repeats)) / steps
-        row = f"{n:>5} {new * 1e6:>14.1f} {new * 1e6 / n:>9.2f}"
+        general = min(fly(n, steps, Radio, *link, fast_path=False)[0]
+                      for _ in range(args.repeats)) / steps
+        row = (f"{n:>5} {new * 1e6:>14.1f} {new * 1e6 / n:>9.2f} {general * 1e6:>11.1f} "
+               f"{general / new:>12.2f}x")
         if not args.no_dense:
             dense = min(fly(n, steps, DenseRadio, *link)[0]
                         for _ in range(args.repeats)) / steps

@@ -233,12 +233,12 @@ def test_carrot_and_follower_kernels_equal_their_references():
 
 
 def _fly(n, steps, radio, latency_s=0.0, loss=0.0, failures=(), hits_every=0, shape="wedge",
-         schedule=()):
+         schedule=(), fast_path=True, probe=None):
     mission = Mission(start_m=(0.0, 0.0), altitude_m=10.0,
                       waypoints_m=((40.0, 0.0), (40.0, 30.0)), speed_mps=2.0, depart_s=0.5)
     plan = Plan(shape=shape, spacing_m=10.0, schedule=schedule, separation_m=4.0)
     source = LeaderFollower(mission, plan, n, 0, LinkConfig(latency_s, loss, 0.3), DT,
-                            avoidance=AvoidanceConfig(), radio=radio)
+                            avoidance=AvoidanceConfig(), radio=radio, fast_path=fast_path)
     p = fm.slots(shape, n, 10.0)
     p[:, 2] = 0.1
     v = np.zeros((n, 3))
@@ -256,7 +256,10 @@ def _fly(n, steps, radio, latency_s=0.0, loss=0.0, failures=(), hits_every=0, sh
             source.sense([rng.normal(0, 3, (int(rng.integers(0, 3)), 3)) + [25.0, 3.0, 10.0]
                           for _ in range(n)])
         ref = source(t, TeamState(p.copy(), q, v.copy(), w), active.copy())
-        out.append(np.concatenate([ref.p_W, ref.v_W, ref.a_W, source.slot_W], axis=1))
+        out.append(np.concatenate([ref.p_W, ref.v_W, ref.a_W, source.slot_W,
+                                   ref.yaw_rad[:, None]], axis=1))
+        if probe is not None:
+            probe(source)
         p_next = p + DT * (ref.v_W + 2.0 * (ref.p_W - p))
         v = (p_next - p) / DT
         p = np.where(active[:, None], p_next, p)
@@ -286,3 +289,110 @@ def test_a_lossy_team_flies_the_same_for_the_same_seed():
     b, events_b = _fly(6, 300, Radio, latency_s=0.02, loss=0.4, failures=((0, 1.0),))
     np.testing.assert_array_equal(a, b)
     assert events_a == events_b
+
+
+_CASES_FAST = [
+    dict(n=1, steps=700),
+    dict(n=3, steps=900, hits_every=5),
+    dict(n=5, steps=900, failures=((3, 2.0), (0, 5.0)), schedule=((1.5, "line"),)),
+    dict(n=8, steps=900, latency_s=0.05, failures=((2, 1.0), (0, 3.0))),
+    dict(n=8, steps=400, latency_s=0.02, loss=0.3),
+    dict(n=6, steps=600, failures=((0, 1.0),), hits_every=5),
+    dict(n=BRUTE_FORCE_MAX_N + 16, steps=900, failures=((0, 4.0),),
+         schedule=((0.5, "column"),)),
+    dict(n=60, steps=1200, latency_s=0.03, shape="box"),
+]
+
+
+@pytest.mark.parametrize("case", _CASES_FAST)
+def test_the_fast_common_step_gives_the_general_steps_numbers(case):
+    """Fast path on and off: the same references, yaw, ideal slots, events, detours and
+    leader messages, to the last bit, and the fast path does take most steps."""
+    seen: list = []
+
+    def probe(source, log):
+        msg = source.messages.get(source.team_leader)
+        log.append((source.heading, source.turn_rate, source.turn_accel, source.course,
+                    source.mission.s, source.team_leader,
+                    None if msg is None else (msg.t_s, msg.heading_rad, *msg.ref_p_W,
+                                              *msg.ref_v_W, *msg.ref_a_W)))
+        telemetry = source.telemetry()
+        log.append((*telemetry["slot_W"].ravel(), int(telemetry["leader"])))
+
+    used = []
+    got, events = _fly(radio=Radio, probe=lambda s: probe(s, seen) or used.append(s.fast_steps),
+                       **case)
+    ref_log: list = []
+    want, events_ref = _fly(radio=Radio, fast_path=False, probe=lambda s: probe(s, ref_log),
+                            **case)
+    np.testing.assert_array_equal(got, want)
+    assert events == events_ref
+    assert seen == ref_log
+    used = used[-1]
+    if case.get("loss", 0.0) > 0:
+        assert used == 0  # a lossy radio has no common view: the general step only
+    else:  # (after a failure, the general step only)
+        assert used > (0.5 * case["steps"] if not case.get("failures") else 20)
+
+
+def test_the_fast_step_kernels_equal_their_references():
+    """exchange_loss_free == Radio's numpy exchange; separation_grid == separation_brute (to
+    the bit); team_step == team_step_reference (1e-12), on random states."""
+    from mjquad.team import step_kernels as sk
+
+    rng = np.random.default_rng(7)
+    for n, delay in ((1, 0), (7, 0), (9, 3), (40, 1)):
+        cfg = LinkConfig(latency_s=delay * DT, timeout_s=0.05)
+        radios = [Radio(n, cfg, DT, np.random.default_rng(0)) for _ in range(2)]
+        radios[1].compiled = False
+        p0 = rng.normal(0, 5, (n, 3))
+        for r in radios:
+            r.prime(0.0, p0, np.zeros((n, 3)), {})
+        for k in range(1, 40):
+            p, v = rng.normal(0, 5, (n, 3)), rng.normal(0, 1, (n, 3))
+            sending = rng.random(n) > 0.2
+            for r in radios:
+                r.exchange(k * DT, p, v, sending, {0: k} if k % 3 else {})
+            a, b = radios
+            for name in ("stamp_s", "p_W", "v_W", "own_p_W", "own_v_W", "_ring_t", "_ring_p",
+                         "_ring_v", "_ring_send"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+            np.testing.assert_array_equal(a.sender_alive(), b.sender_alive())
+            assert a.all_sending == bool(sending.all())
+            assert a.all_alive == bool(b.sender_alive().all())
+            assert a.payload_senders() == b.payload_senders()
+            assert [a.payload_of(1, j) for j in range(n)] == [b.payload_of(1, j) for j in range(n)]
+    for n in (2, 5, 30, 200):
+        for spread in (3.0, 30.0):
+            own = rng.normal(0, spread, (n, 3))
+            heard = own + rng.normal(0, 0.5, (n, 3))
+            heard[rng.random(n) < 0.1, :2] = own[0, :2]  # some on a cell border / coincident
+            rec, alive = rng.random(n) > 0.1, rng.random(n) > 0.1
+            for r in (0.7, 4.0):
+                np.testing.assert_array_equal(
+                    sk.separation_grid(own, heard, rec, alive, r, 0.15),
+                    kernels.separation_brute(own, heard, rec, alive, r, 0.15))
+        bad = own.copy()
+        bad[0, 0] = np.nan
+        bad[1, 1] = 1e300
+        np.testing.assert_array_equal(
+            sk.separation_grid(bad, heard, rec, alive, 4.0, 0.15),
+            kernels.separation_brute(bad, heard, rec, alive, 4.0, 0.15))
+    for n, leader in ((1, 0), (4, 0), (6, 2), (30, 29)):
+        for grid in (False, True):
+            k = n - 1
+            args = (leader, rng.normal(0, 5, 3), rng.normal(0, 2, 3), rng.normal(0, 5, (3 * k, 3)),
+                    0.2, -0.05, rng.normal(0, 5, 3), rng.normal(0, 2, 3), rng.normal(0, 1, 3),
+                    0.03, 10.0, rng.normal(0, 5, (n, 3)), rng.normal(0, 3, (n, 3)),
+                    rng.normal(0, 3, (n, 3)), rng.random(n) > 0.1, 4.0, 0.15, grid,
+                    rng.normal(0, 5, (n, 3)), np.ones(n, dtype=bool), 1.0, 5.0, DT,
+                    rng.normal(0, 5, (n, 3)), rng.normal(0, 5, (k, 3)),
+                    rng.normal(0, 1, (n, 3)), 0.4)
+            c1, c2 = args[18].copy(), args[18].copy()
+            out, yaw = np.full((5, n, 3), np.nan), np.full(n, np.nan)
+            sk.team_step(*args[:18], c1, *args[19:], out, yaw)
+            got = (*out, yaw)
+            want = sk.team_step_reference(*args[:18], c2, *args[19:])
+            for g, w_ in zip(got, want, strict=True):
+                np.testing.assert_allclose(g, w_, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(c1, c2, rtol=0, atol=1e-12)

@@ -95,6 +95,7 @@ class Guide:
         self._planned_from = 0
         self._clustered_from = -1
         self._cluster_cache: list[np.ndarray] = []
+        self._legs: list | None = None
 
     # ----------------------------------------------------------------------------- inputs
 
@@ -152,8 +153,48 @@ class Guide:
                 self._v = np.zeros(3)
                 self.mode = "done"
             else:
-                self._p[:2] += delta / dist * step
+                p = self._p.copy()  # (never in place: a leader message may hold it)
+                p[:2] += delta / dist * step
+                self._p = p
                 self._v = np.append(delta / dist * self.mission.speed, 0.0)
+
+    def advance_on_path(self, t: float, dt: float) -> bool:
+        """:meth:`advance` in its common case, cheaper: on the path, departed, no obstacle
+        mapped (then no member's position matters). Returns False, and does nothing, in any
+        other case (call :meth:`advance`)."""
+        if self.mode != "path" or t < self.mission.depart_s or self.cells \
+                or self._clustered_from != 0:
+            return False
+        m = self.mission
+        legs = self._legs
+        if legs is None:  # per leg: its start and start arc length, direction, velocity
+            legs = self._legs = [(m.points[k].tolist(), m.seg_dir[k].tolist(),
+                                  float(m.cum_len[k]), m.seg_dir[k] * m.speed)
+                                 for k in range(m.seg_len.size)]
+        if not legs:
+            return False
+        length = m.length_m
+        self.s = s = min(self.s + m.speed * dt, length)
+        # Mission.at(s) (s is within [0, length]) and _set_path_point, on floats.
+        (x, y, z), (dx, dy, dz), c, v = legs[m.leg(s)]
+        ds = s - c
+        self._p = np.array([x + dx * ds, y + dy * ds, z + dz * ds])
+        if s < length:
+            self._v = v
+        else:
+            self._v = np.zeros(3)
+            self.mode = "done"
+        return True
+
+    @property
+    def p_W(self) -> np.ndarray:
+        """The leader's reference position now, (3,) m (never changed in place)."""
+        return self._p
+
+    @property
+    def v_W(self) -> np.ndarray:
+        """Its velocity, (3,) m/s (never changed in place)."""
+        return self._v
 
     def leader(self, t: float) -> Reference:
         """The leader's reference now (same form as :meth:`Mission.leader`)."""

@@ -73,6 +73,10 @@ class Mission:
         k = min(bisect.bisect_right(self._cum, s) - 1, self.seg_len.size - 1)
         return self.points[k] + self.seg_dir[k] * (s - self.cum_len[k]), self.seg_dir[k].copy()
 
+    def leg(self, s_m: float) -> int:
+        """Index of the leg that :meth:`at` uses at arc length ``s_m`` in [0, length] (>= 1 leg)."""
+        return min(bisect.bisect_right(self._cum, s_m) - 1, self.seg_len.size - 1)
+
     def project(self, p_xy: np.ndarray, s_from: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Arc length of the nearest path point and the distance to it, for (k, 2) points.
 

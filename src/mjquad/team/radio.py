@@ -34,7 +34,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
-from mjquad.team import kernels
+from mjquad.team import kernels, step_kernels
 from mjquad.team.comms import LinkConfig
 
 #: Team size up to which the separation neighbours are found by brute force (a bounded cost);
@@ -106,6 +106,10 @@ class Radio:
         self.v_W = np.zeros((n, 3))
         self._alive_s: np.ndarray | None = None
         self._history: dict[int, dict[float, object]] = {}
+        #: Whether the loss-free exchange runs compiled (False: the numpy reference).
+        self.compiled = True
+        self.all_sending = self.all_alive = False
+        self._alive_buf = np.zeros(n, dtype=bool)
 
     # ----------------------------------------------------------------------------- traffic
 
@@ -122,8 +126,29 @@ class Radio:
     def exchange(self, t_s: float, p_W: np.ndarray, v_W: np.ndarray, sending: np.ndarray,
                  payloads: dict[int, object]) -> None:
         """One step of traffic: the senders' states (and ``payloads``, by sender) go out at
-        ``t_s``, the messages whose latency has elapsed arrive, each member hears itself."""
+        ``t_s``, the messages whose latency has elapsed arrive, each member hears itself.
+
+        Loss-free, one compiled call (:func:`~mjquad.team.step_kernels.exchange_loss_free`;
+        :meth:`_exchange_numpy` is its reference); it also sets :attr:`all_sending` and
+        :attr:`all_alive` (every member sends; every sender is heard by all)."""
         self._calls += 1
+        if not self.lossy and self.compiled:
+            self.all_sending, self.all_alive = step_kernels.exchange_loss_free(
+                self._calls, self.delay_steps, self.window, self._ring_t, self._ring_p,
+                self._ring_v, self._ring_send, t_s, p_W, v_W, sending, self.stamp_s, self.p_W,
+                self.v_W, self.own_p_W, self.own_v_W, self._alive_by, self._alive_buf)
+            self.t_s = t_s
+            self._alive_s = self._alive_buf  # (overwritten by the next exchange)
+            for k, payload in payloads.items():
+                if payload is not None:
+                    self._remember(k, t_s, payload)
+            return
+        self.all_sending = self.all_alive = False
+        self._exchange_numpy(t_s, p_W, v_W, sending, payloads)
+
+    def _exchange_numpy(self, t_s: float, p_W: np.ndarray, v_W: np.ndarray,
+                        sending: np.ndarray, payloads: dict[int, object]) -> None:
+        """:meth:`exchange` in numpy (the reference; the lossy radio's only path)."""
         if self.window == 1:  # no latency, no loss: what is sent is heard at once
             if sending.all():
                 self.stamp_s[:] = t_s
@@ -250,6 +275,12 @@ class Radio:
         the timeout (no older one matches the stamp of a link still alive)."""
         t, by = self.t_s, self._alive_by
         return sorted(j for j, h in self._history.items() if h and t - next(reversed(h)) <= by)
+
+    def payloads_pending(self, besides: int) -> bool:
+        """Whether a sender other than ``besides`` is in :meth:`payload_senders`."""
+        t, by = self.t_s, self._alive_by
+        return any(j != besides and h and t - next(reversed(h)) <= by
+                   for j, h in self._history.items())
 
     def _lossy_stamps(self, receivers: np.ndarray, senders: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:

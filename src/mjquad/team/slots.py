@@ -188,6 +188,15 @@ class SlotTable:
             last = self._last = (*last[:3], np.stack(out[1:]))
         return out[0], last[3]
 
+    def settled(self, n: int) -> tuple[bool, np.ndarray]:
+        """(whether members 0 .. n - 1 all have a slot, :meth:`at_stacked` at any time from
+        :attr:`t1_s` on: the same for all of them, the last phase blended to its end); cached."""
+        cached = getattr(self, "_settled", None)
+        if cached is None or cached[0] != n:
+            has, stacked = self.at_stacked(self.t1_s, n)
+            cached = self._settled = (n, bool(has.all()), stacked)
+        return cached[1], cached[2]
+
     def half_width(self, n: int) -> float:
         """Largest lateral offset at any knot of the transition, m."""
         self._knots(n)
