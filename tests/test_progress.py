@@ -120,7 +120,9 @@ def _on_a_terminal(args: list[str], tmp_path) -> tuple[int, str]:
 @pytest.mark.slow
 def test_simulate_draws_a_bar_on_a_terminal_and_quiet_silences_it(tmp_path):
     sc = tmp_path / "p.toml"
-    sc.write_text('name = "p"\nduration_s = 20.0\n[mission]\naltitude_m = 2.0\n')
+    # Long enough that the run outlasts the bar's first-draw delay (BAR_DELAY_S of wall
+    # time) even at 300x real time.
+    sc.write_text('name = "p"\nduration_s = 200.0\n[mission]\naltitude_m = 2.0\n')
     code, text = _on_a_terminal(["simulate", "--scenario", str(sc), "--no-record"], tmp_path)
     assert code == 0
     assert "\r[" in text and "x real time" in text and "progress:" not in text
