@@ -31,6 +31,23 @@ def separation_sum(n: int, i: np.ndarray, d_vec: np.ndarray, d2: np.ndarray, rad
     return v
 
 
+@numba.njit(cache=True, nogil=True, fastmath=False, inline="always")
+def add_push(v: np.ndarray, k: int, own_W: np.ndarray, heard_W: np.ndarray, m: int,
+             r2: float, radius_m: float, gain_per_s: float) -> None:
+    """Adds to ``v[k]`` the horizontal push of member k (at ``own_W[k]``) away from the
+    position ``heard_W[m]``, if strictly inside the reach and not coincident (the one pair
+    rule of every separation kernel)."""
+    dx = own_W[k, 0] - heard_W[m, 0]
+    dy = own_W[k, 1] - heard_W[m, 1]
+    dz = own_W[k, 2] - heard_W[m, 2]
+    d2 = (dx * dx + dz * dz) + dy * dy
+    if d2 < r2 and d2 > 1e-18:
+        d = math.sqrt(d2)
+        f = gain_per_s * (radius_m - d) / d
+        v[k, 0] += f * dx
+        v[k, 1] += f * dy
+
+
 @numba.njit(cache=True, nogil=True, fastmath=False)
 def separation_brute(own_W: np.ndarray, heard_W: np.ndarray, receivers: np.ndarray,
                      alive: np.ndarray, radius_m: float, gain_per_s: float) -> np.ndarray:
@@ -49,15 +66,7 @@ def separation_brute(own_W: np.ndarray, heard_W: np.ndarray, receivers: np.ndarr
         for j in range(n):
             if j == i or not alive[j]:
                 continue
-            dx = own_W[i, 0] - heard_W[j, 0]
-            dy = own_W[i, 1] - heard_W[j, 1]
-            dz = own_W[i, 2] - heard_W[j, 2]
-            d2 = (dx * dx + dz * dz) + dy * dy
-            if d2 < r2 and d2 > 1e-18:
-                d = math.sqrt(d2)
-                f = gain_per_s * (radius_m - d) / d
-                v[i, 0] += f * dx
-                v[i, 1] += f * dy
+            add_push(v, i, own_W, heard_W, j, r2, radius_m, gain_per_s)
     return v
 
 
@@ -70,16 +79,7 @@ def separation_pairs(n: int, i: np.ndarray, own_W: np.ndarray, heard_W: np.ndarr
     r2 = radius_m * radius_m
     v = np.zeros((n, 3))
     for m in range(i.shape[0]):
-        k = i[m]
-        dx = own_W[k, 0] - heard_W[m, 0]
-        dy = own_W[k, 1] - heard_W[m, 1]
-        dz = own_W[k, 2] - heard_W[m, 2]
-        d2 = (dx * dx + dz * dz) + dy * dy
-        if d2 < r2 and d2 > 1e-18:
-            d = math.sqrt(d2)
-            f = gain_per_s * (radius_m - d) / d
-            v[k, 0] += f * dx
-            v[k, 1] += f * dy
+        add_push(v, i[m], own_W, heard_W, m, r2, radius_m, gain_per_s)
     return v
 
 

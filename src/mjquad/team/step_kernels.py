@@ -23,6 +23,7 @@ import numpy as np
 
 from mjquad.team import formation as fm
 from mjquad.team.kernels import (
+    add_push,
     follower_refs,
     move_carrots,
     move_carrots_reference,
@@ -175,15 +176,7 @@ def separation_grid(own_W: np.ndarray, heard_W: np.ndarray, receivers: np.ndarra
             j = near[q]
             if j == i:
                 continue
-            dx_ = own_W[i, 0] - heard_W[j, 0]
-            dy_ = own_W[i, 1] - heard_W[j, 1]
-            dz_ = own_W[i, 2] - heard_W[j, 2]
-            d2 = (dx_ * dx_ + dz_ * dz_) + dy_ * dy_
-            if d2 < r2 and d2 > 1e-18:
-                d = math.sqrt(d2)
-                f = gain_per_s * (radius_m - d) / d
-                v[i, 0] += f * dx_
-                v[i, 1] += f * dy_
+            add_push(v, i, own_W, heard_W, j, r2, radius_m, gain_per_s)
     return v
 
 
