@@ -13,6 +13,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
+from scipy.spatial.distance import pdist
 
 from mjquad.io.blueprint import FOV_Y_DEG, MAP_ASPECT
 from mjquad.io.recording import recording_id, write_rrd
@@ -164,6 +165,58 @@ def test_pose_samples_read_back(rrd: Path) -> None:
     rows = _rows(rrd, "/world/drones/0", "Transform3D:translation")
     assert len(rows) == N_SAMPLES
     assert len(RrdReader(rrd).blueprints()) == 1
+
+
+def test_poses_trails_references_and_series_read_back_equal_the_result(rrd: Path) -> None:
+    # Every drone's chunk is a slice of one Arrow array built for the whole team: each entity
+    # must get its own drone's values, at its own times.
+    tr = _result().trajectory
+    f32 = np.float32
+    for i in range(N_DRONES):
+        pose = _rows(rrd, f"/world/drones/{i}", "Transform3D:translation")
+        np.testing.assert_allclose([r[0] for r in pose], tr.t_s, atol=1e-9)
+        np.testing.assert_array_equal([r[1][0] for r in pose], tr.p_W[:, i].astype(f32))
+        quat = _rows(rrd, f"/world/drones/{i}", "Transform3D:quaternion")
+        np.testing.assert_array_equal([r[1][0] for r in quat],
+                                      tr.q_WB[:, i][:, [1, 2, 3, 0]].astype(f32))
+        trail = _rows(rrd, f"/world/trails/{i}", "LineStrips3D:strips")
+        assert len(trail) == N_SAMPLES  # 50 planned samples: a vertex at each
+        for k, (t, strips) in enumerate(trail):
+            assert t == pytest.approx(tr.t_s[k], abs=1e-9)
+            np.testing.assert_array_equal(strips[0], tr.p_W[:k + 1, i].astype(f32))
+        ref = _rows(rrd, f"/world/references/{i}", "Points3D:positions")
+        moved = np.r_[True, np.any(tr.p_ref_W[1:, i] != tr.p_ref_W[:-1, i], axis=1)]
+        np.testing.assert_allclose([r[0] for r in ref], tr.t_s[moved], atol=1e-9)
+        np.testing.assert_array_equal([r[1][0] for r in ref], tr.p_ref_W[moved, i].astype(f32))
+        for a, axis in enumerate("xyz"):
+            x = _rows(rrd, f"/plots/{axis}_m/{i}/true", "Scalars:scalars")
+            np.testing.assert_array_equal([r[1][0] for r in x], tr.p_W[:, i, a])
+        rpm = _rows(rrd, f"/plots/rotor_speed_rpm/{i}/3", "Scalars:scalars")
+        np.testing.assert_array_equal([r[1][0] for r in rpm], tr.rotor_speed_rpm[:, i, 2])
+    sep = _rows(rrd, "/plots/separation_m", "Scalars:scalars")
+    want = [pdist(tr.p_W[k][tr.active[k]]).min() for k in range(N_SAMPLES)]
+    np.testing.assert_array_equal([r[1][0] for r in sep], want)
+
+
+def test_static_drone_shapes_and_colours_per_drone(rrd: Path) -> None:
+    from mjquad.io.scene import INACTIVE_RGB, drone_rgb
+
+    def rgba(rgb) -> int:
+        r, g, b = (int(x) for x in rgb)
+        return (r << 24) | (g << 16) | (b << 8) | 255
+
+    for i in range(N_DRONES):
+        (arms,) = _rows(rrd, f"/world/drones/{i}/arms", "Boxes3D:half_sizes")
+        assert arms[0] is None and len(arms[1]) == 2  # static, two arms
+        (rotors,) = _rows(rrd, f"/world/drones/{i}/rotors", "Ellipsoids3D:centers")
+        assert rotors[0] is None and len(rotors[1]) == 4
+        (trail_rgb,) = _rows(rrd, f"/world/trails/{i}", "LineStrips3D:colors")
+        assert trail_rgb == (None, [rgba(drone_rgb(i))])
+        colours = _rows(rrd, f"/world/drones/{i}/arms", "Boxes3D:colors")
+        want = [(0.0, [rgba(drone_rgb(i))])]
+        if i == 2:  # stopped at sample STOP
+            want.append((pytest.approx(STOP * DT_S, abs=1e-9), [rgba(INACTIVE_RGB)]))
+        assert colours == want
 
 
 def test_recording_id_is_deterministic() -> None:

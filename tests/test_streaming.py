@@ -159,6 +159,37 @@ def test_separation_matches_numpy_bit_for_bit():
         assert got[k] == want
 
 
+@pytest.mark.parametrize("n", [2, 5, 24, 25, 40, 100, 300])
+def test_separation_kernel_equals_pdist_on_random_teams(n):
+    # The cell-grid kernel against the O(N^2) pdist reference, exactly: random clouds, lattices
+    # (ties, coincident drones), lines and planes (flat grids), far outliers, inactive drones,
+    # NaN and infinite coordinates.
+    from mjquad.io.accumulate import separation_per_sample_reference
+
+    rng = np.random.default_rng(n)
+    T = 40
+    clouds = [100.0 * rng.standard_normal((T, n, 3)), np.round(5.0 * rng.random((T, n, 3))),
+              np.repeat(rng.random((T, 1, 3)), n, axis=1)]
+    line = np.zeros((T, n, 3))
+    line[:, :, 0] = 1000.0 * rng.random((T, n))
+    plane = rng.random((T, n, 3))
+    plane[:, :, 2] = 2.0
+    outlier = 1e-3 * rng.random((T, n, 3))
+    outlier[:, 0] = 1e4
+    clouds += [line, plane, outlier]
+    for kind, p in enumerate(clouds):
+        for frac in (0.0, 0.3, 0.95):
+            active = rng.random((T, n)) >= frac
+            q = p.copy()
+            if kind == 0:
+                q[rng.random((T, n)) < 0.03, 1] = np.nan
+                q[rng.random((T, n)) < 0.03, 2] = np.inf
+            got = separation_per_sample(q, active)
+            want = separation_per_sample_reference(q, active)
+            np.testing.assert_array_equal(got, want)  # NaN where pdist's minimum is NaN
+    assert np.isinf(separation_per_sample(np.zeros((3, 1, 3)), np.ones((3, 1), bool))).all()
+
+
 def test_decimated_keeps_every_stride_th_step_within_capacity():
     n, cap = 2, 10
     tr = _slice(_synthetic(moving=True).trajectory, 0, 100)

@@ -19,6 +19,7 @@ import dataclasses
 import math
 from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 from scipy.spatial.distance import pdist
 
@@ -45,9 +46,33 @@ def obstacle_distance(p_W: np.ndarray, ob: Obstacle) -> np.ndarray:
 def separation_per_sample(p_W: np.ndarray, active: np.ndarray) -> np.ndarray:
     """Smallest distance between two active drones at each sample, (T,) m (inf if none).
 
-    scipy's ``pdist`` gives the same numbers as ``np.linalg.norm`` of the differences (bit
-    for bit), in a fraction of the time and without an (N, N, 3) temporary.
+    Linear in N: one compiled call for the whole block (:func:`_separation_kernel`, a cell
+    grid per sample), with exactly the numbers of :func:`separation_per_sample_reference`
+    (scipy's ``pdist``, itself bit for bit ``np.linalg.norm`` of the differences): NaN where
+    an active drone's position is NaN (or two infinite coordinates cancel), inf where fewer
+    than two drones are active.
+
+    Args:
+        p_W: Positions, (T, N, 3) m.
+        active: Which drones are running, (T, N).
     """
+    p = np.ascontiguousarray(p_W, dtype=np.float64)
+    T, N, _ = p.shape
+    out = np.full(T, np.inf)
+    if N >= 2 and T:
+        _separation_kernel(p, np.ascontiguousarray(active, dtype=np.bool_), out)
+    return out
+
+
+def warm_up() -> None:
+    """Compiles (first process on a machine, ~3 s) or loads (numba's cache, ~7 ms) the
+    separation kernel, so that a run's first block does not pay it."""
+    separation_per_sample(np.zeros((1, 2, 3)), np.ones((1, 2), dtype=bool))
+
+
+def separation_per_sample_reference(p_W: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """Reference of :func:`separation_per_sample`: scipy's ``pdist`` over every pair of
+    active drones per sample (O(N^2) per sample), (T,) m."""
     T, N, _ = p_W.shape
     out = np.full(T, np.inf)
     if N < 2:
@@ -58,6 +83,125 @@ def separation_per_sample(p_W: np.ndarray, active: np.ndarray) -> np.ndarray:
         if len(pts) >= 2:
             out[k] = pdist(pts).min()
     return out
+
+
+#: Up to this many active drones a sample is measured pair by pair (faster than a grid).
+_BRUTE_MAX = 24
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False)
+def _distance(p: np.ndarray, i: int, j: int) -> float:
+    """Distance between points i and j of p (M, 3), in ``pdist``'s order of operations."""
+    dx, dy, dz = abs(p[i, 0] - p[j, 0]), abs(p[i, 1] - p[j, 1]), abs(p[i, 2] - p[j, 2])
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False)
+def _brute(p: np.ndarray) -> float:
+    """Smallest distance over all pairs of p (M >= 2, 3); NaN if any distance is (as
+    ``np.min``)."""
+    best = np.inf
+    for i in range(len(p)):
+        for j in range(i + 1, len(p)):
+            d = _distance(p, i, j)
+            if d != d:
+                return d
+            best = min(best, d)
+    return best
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False)
+def _grid_scan(p: np.ndarray, h: float) -> float:
+    """Smallest distance over the pairs of p (M, 3, finite) in the same or adjacent cubic
+    cells of side h (m); inf if none. Every pair closer than h is among them."""
+    m = len(p)
+    lo = np.empty(3)
+    cells = np.empty(3, np.int64)
+    for a in range(3):
+        lo[a] = p[:, a].min()
+        cells[a] = int((p[:, a].max() - lo[a]) / h) + 1
+    cid = np.empty((m, 3), np.int64)
+    key = np.empty(m, np.int64)
+    for i in range(m):
+        for a in range(3):
+            cid[i, a] = min(int((p[i, a] - lo[a]) / h), cells[a] - 1)
+        key[i] = (cid[i, 0] * cells[1] + cid[i, 1]) * cells[2] + cid[i, 2]
+    ncell = cells[0] * cells[1] * cells[2]
+    start = np.zeros(ncell + 1, np.int64)
+    for i in range(m):
+        start[key[i] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    order = np.empty(m, np.int64)
+    pos = np.empty(m, np.int64)  # where each point sits in ``order``
+    fill = start[:-1].copy()
+    for i in range(m):
+        order[fill[key[i]]] = i
+        pos[i] = fill[key[i]]
+        fill[key[i]] += 1
+    best = np.inf
+    for i in range(m):
+        for ox in range(max(cid[i, 0] - 1, 0), min(cid[i, 0] + 2, cells[0])):
+            for oy in range(max(cid[i, 1] - 1, 0), min(cid[i, 1] + 2, cells[1])):
+                for oz in range(max(cid[i, 2] - 1, 0), min(cid[i, 2] + 2, cells[2])):
+                    c = (ox * cells[1] + oy) * cells[2] + oz
+                    for b in range(start[c], start[c + 1]):
+                        j = order[b]
+                        if b > pos[i]:
+                            best = min(best, _distance(p, i, j))
+    return best
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False)
+def _grid(p: np.ndarray) -> float:
+    """Smallest distance over all pairs of p (M >= 2, 3, finite) via a cell grid of about M
+    cells: exact once the best pair found is within half a cell (a pair closer than it is
+    then in adjacent cells); otherwise the cells grow and the scan is repeated."""
+    m = len(p)
+    ext = np.empty(3)
+    for a in range(3):
+        ext[a] = p[:, a].max() - p[:, a].min()
+    x, y, z = ext[0], ext[1], ext[2]
+    longest = max(x, y, z)
+    if longest == 0.0:
+        return 0.0  # all at one point
+    h = max((x * y * z / m) ** (1.0 / 3.0), math.sqrt(max(x * y, y * z, x * z) / m),
+            longest / m)  # at most about 7 M cells
+    if not (np.isfinite(h) and np.isfinite(longest)):
+        return _brute(p)
+    while True:
+        best = _grid_scan(p, h)
+        if best <= 0.5 * h:
+            return best
+        h = 2.1 * best if best < np.inf else 2.0 * h
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False)
+def _separation_kernel(p_W: np.ndarray, active: np.ndarray, out: np.ndarray) -> None:
+    """Fills out (T,) with the smallest distance between two active drones per sample (left
+    as is where fewer than two are active); see :func:`separation_per_sample`."""
+    T, N = active.shape
+    pts = np.empty((N, 3))
+    for k in range(T):
+        m, nan, infinite = 0, False, False
+        for i in range(N):
+            if active[k, i]:
+                for a in range(3):
+                    v = p_W[k, i, a]
+                    pts[m, a] = v
+                    if v != v:
+                        nan = True
+                    elif not np.isfinite(v):
+                        infinite = True
+                m += 1
+        if m < 2:
+            continue
+        if nan:
+            out[k] = np.nan
+        elif infinite or m <= _BRUTE_MAX:
+            out[k] = _brute(pts[:m])
+        else:
+            out[k] = _grid(pts[:m])
 
 
 class Derived(NamedTuple):
@@ -112,6 +256,7 @@ class MetricsAccumulator:
     def __init__(self, *, route: Route, n_drones: int, initial_p_W: np.ndarray,
                  obstacles: tuple[Obstacle, ...] = (), hull_radius_m: float = 0.0,
                  gust_windows: tuple[tuple[float, float, float], ...] = ()) -> None:
+        warm_up()  # the separation kernel: loaded here, at reset, not in the first block
         self.mission = Mission(**dataclasses.asdict(route))
         n = self.n = int(n_drones)
         self.moving = self.mission.length_m > 0

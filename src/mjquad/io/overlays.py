@@ -9,7 +9,7 @@ import pyarrow as pa
 import rerun as rr
 
 from mjquad.io.result import Trajectory
-from mjquad.io.scene import time_column
+from mjquad.io.scene import send_split, time_column
 
 #: Vertices of the safety-zone ring.
 RING_VERTICES = 49
@@ -20,35 +20,52 @@ STRIP_TYPE = pa.list_(pa.field("item", pa.list_(pa.field("item", pa.float32(), n
 
 class Trails:
     """The trail of each of N drones: every vertex added is sent (with the next window) as the
-    whole strip so far, so the trail grows with the time cursor."""
+    whole strip so far, so the trail grows with the time cursor.
+
+    Args:
+        n: Team size N.
+    """
 
     def __init__(self, n: int) -> None:
-        self.vertices: list[list[np.ndarray]] = [[] for _ in range(n)]
-        #: Per drone, the (time, vertex count) of each strip not sent yet.
-        self.pending: list[list[tuple[float, int]]] = [[] for _ in range(n)]
+        self.n = n
+        #: Per drone, its vertices so far (grown as needed), m, as the float32 rerun gets.
+        self.vertices = np.empty((n, 16, 3), dtype=np.float32)
+        self.count = np.zeros(n, dtype=np.int64)
+        #: Strips not sent yet, per add: (drone, time s, vertex count) of each new vertex.
+        self.pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
-    def add(self, i: int, t_s: np.ndarray, p_W: np.ndarray, ok: np.ndarray) -> None:
-        """Adds drone i's vertices p_W (k, 3) at times t_s (k,) where ``ok`` (k,)."""
-        verts, pending = self.vertices[i], self.pending[i]
-        for tk, pk in zip(t_s[ok], p_W[ok], strict=True):
-            verts.append(np.array(pk, dtype=float))
-            pending.append((float(tk), len(verts)))
+    def add(self, t_s: np.ndarray, p_W: np.ndarray, ok: np.ndarray) -> None:
+        """Adds every drone's vertices p_W (k, N, 3) at times t_s (k,) where ``ok`` (k, N)."""
+        ok = np.asarray(ok, dtype=bool)
+        if not ok.any():
+            return
+        after = self.count[None] + np.cumsum(ok, axis=0)  # vertex count after each row
+        need = int(after[-1].max())
+        if need > self.vertices.shape[1]:
+            grown = np.empty((self.n, max(need, 2 * self.vertices.shape[1]), 3), np.float32)
+            grown[:, :self.vertices.shape[1]] = self.vertices
+            self.vertices = grown
+        jj, ii = np.nonzero(ok)
+        self.vertices[ii, after[jj, ii] - 1] = p_W[jj, ii]
+        self.count = after[-1]
+        self.pending.append((ii, np.asarray(t_s, dtype=np.float64)[jj], after[jj, ii]))
 
     def emit(self, rec: rr.RecordingStream) -> None:
-        """Sends the pending strips, one chunk per drone. The strips (each a prefix of the
-        drone's vertices) go to rerun as one Arrow list array: converting them one by one
-        costs a Python call per strip."""
-        for i, pending in enumerate(self.pending):
-            if not pending:
-                continue
-            counts = np.array([c for _, c in pending], dtype=np.int64)
-            offsets = np.concatenate([[0], np.cumsum(counts)])
-            idx = np.arange(offsets[-1]) - np.repeat(offsets[:-1], counts)
-            flat = np.asarray(self.vertices[i])[idx].astype(np.float32)
-            rec.send_columns(f"world/trails/{i}",
-                             indexes=[time_column(np.array([t for t, _ in pending]))],
-                             columns=rr.LineStrips3D.columns(strips=_strip_array(offsets, flat)))
-            pending.clear()
+        """Sends the pending strips, one chunk per drone. All the strips (each a prefix of a
+        drone's vertices) are converted to one Arrow list array, sliced per drone."""
+        if not self.pending:
+            return
+        ii, t, counts = (np.concatenate(x) for x in zip(*self.pending, strict=True))
+        self.pending = []
+        order = np.argsort(ii, kind="stable")  # by drone, in time order
+        ii, t, counts = ii[order], t[order], counts[order]
+        offsets = np.concatenate([[0], np.cumsum(counts)])
+        cap = self.vertices.shape[1]  # vertex k of drone i is row i * cap + k of the flat array
+        idx = np.arange(offsets[-1]) + np.repeat(ii * cap - offsets[:-1], counts)
+        flat = np.take(self.vertices.reshape(-1, 3), idx, axis=0)
+        send_split(rec, [f"world/trails/{i}" for i in range(self.n)],
+                   np.bincount(ii, minlength=self.n), t,
+                   rr.LineStrips3D.columns(strips=_strip_array(offsets, flat)))
 
 
 def _equal_strips(strips: np.ndarray) -> pa.Array:

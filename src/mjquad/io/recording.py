@@ -157,7 +157,6 @@ class Recorder:
         k = len(block.t_s)
         if k == 0:
             return
-        n = self.n
         t = np.asarray(block.t_s, dtype=np.float64)
         steps = step0 + np.arange(k)
         rows = np.flatnonzero(steps % self.stride == 0)
@@ -188,8 +187,7 @@ class Recorder:
                                         estimates=self.estimates)})
             self.pending_rows += len(rows)
         trail_rows = np.flatnonzero(steps % self.trail_stride == 0)
-        for i in range(n):
-            self.trails.add(i, t[trail_rows], p_all[trail_rows, i], finite[trail_rows, i])
+        self.trails.add(t[trail_rows], p_all[trail_rows], finite[trail_rows])
         if len(trail_rows):
             self.last_trail_step = int(steps[trail_rows[-1]])
         self.last = (int(steps[-1]), float(t[-1]), p_all[-1].copy())
@@ -226,62 +224,59 @@ class Recorder:
         cat = {k: np.concatenate([piece[k] for piece in pieces])
                for k in ("t", "p", "q", "ref", "moved", "ok", "sep", "active")}
         t, p, q, ok, ref, moved = (cat[k] for k in ("t", "p", "q", "ok", "ref", "moved"))
-        for i in range(n):
-            good, mv = ok[:, i], moved[:, i]
-            if good.any():
-                rec.send_columns(f"world/drones/{i}", indexes=[time_column(t[good])],
-                                 columns=rr.Transform3D.columns(translation=p[good, i],
-                                                                quaternion=q[good, i]))
-            if mv.any():
-                rec.send_columns(f"world/references/{i}", indexes=[time_column(t[mv])],
-                                 columns=rr.Points3D.columns(positions=ref[mv, i]))
+        ii, jj = np.nonzero(ok.T)  # one chunk per drone: its rows, drone after drone
+        scene.send_split(rec, [f"world/drones/{i}" for i in range(n)], ok.sum(axis=0), t[jj],
+                         rr.Transform3D.columns(translation=p[jj, ii], quaternion=q[jj, ii]))
+        ii, jj = np.nonzero(moved.T)
+        scene.send_split(rec, [f"world/references/{i}" for i in range(n)],
+                         moved.sum(axis=0), t[jj], rr.Points3D.columns(positions=ref[jj, ii]))
         overlays.emit_team(rec, t, p, cat["active"])
+        paths, times, values = [], [], []
         names = dict.fromkeys(name for piece in pieces for name in piece["series"])
         for name in names:  # a series that starts late (the estimates) has fewer rows
             have = [piece for piece in pieces if name in piece["series"]]
-            rec.send_columns(f"plots/{name}",
-                             indexes=[time_column(np.concatenate([h["t"] for h in have]))],
-                             columns=rr.Scalars.columns(scalars=np.concatenate(
-                                 [h["series"][name] for h in have])))
+            paths.append(f"plots/{name}")
+            times += [h["t"] for h in have]
+            values.append(np.concatenate([h["series"][name] for h in have]))
         if n >= 2:
-            rec.send_columns("plots/separation_m", indexes=[time_column(t)],
-                             columns=rr.Scalars.columns(scalars=cat["sep"]))
+            paths.append("plots/separation_m")
+            times.append(t)
+            values.append(cat["sep"])
+        scene.send_split(rec, paths, [len(v) for v in values], np.concatenate(times),
+                         rr.Scalars.columns(scalars=np.concatenate(values)))
 
     def _activity(self, t: np.ndarray, active: np.ndarray, leader: np.ndarray) -> None:
         """Colours, labels and event rows at every motor stop / restart and leader change
         (exact, full rate)."""
         first = self.prev_active is None
         prev = active[0] if first else self.prev_active
-        seq = np.concatenate([prev[None], active])
-        for i in range(self.n):
-            change = list(np.flatnonzero(seq[1:, i] != seq[:-1, i]))
-            if first:
-                change = [0, *change]
-                if not active[0, i]:
-                    self.event_rows.append((float(t[0]), "WARN",
-                                            f"[inactive] drone {i}: inactive at start"))
-            for j in change if not first else change[1:]:
-                state = "restarted (active)" if active[j, i] else "stopped (inactive)"
-                self.event_rows.append((float(t[j]), "WARN",
-                                        f"[inactive] drone {i}: motors {state}"))
-            if change:
-                colors = np.where(active[change, i, None], drone_rgb(i),
-                                  INACTIVE_RGB).astype(np.uint8)
-                when = [time_column(t[change])]
-                self.rec.send_columns(f"world/drones/{i}/arms", when,
-                                      rr.Boxes3D.columns(colors=colors))
-                self.rec.send_columns(f"world/drones/{i}/rotors", when,
-                                      rr.Ellipsoids3D.columns(colors=colors))
-        lead_seq = np.concatenate([[self.prev_leader], leader])
-        marks = np.flatnonzero((seq[1:] != seq[:-1]).any(axis=1)
-                               | (lead_seq[1:] != lead_seq[:-1]))
+        flips = np.concatenate([prev[None], active[:-1]]) != active  # (k, N)
+        lead_flips = np.concatenate([[self.prev_leader], leader[:-1]]) != leader
+        self.prev_active, self.prev_leader = active[-1].copy(), int(leader[-1])
+        if not (first or flips.any() or lead_flips.any()):
+            return  # the common case: nothing changed
+        rows = []  # (drone, time, text) of the events, drone after drone, in time order
         if first:
-            marks = np.union1d([0], marks)
+            rows += [(i, float(t[0]), "inactive at start") for i in np.flatnonzero(~active[0])]
+        ii, jj = np.nonzero(flips.T)
+        rows += [(i, float(t[j]), "motors " + ("restarted (active)" if active[j, i]
+                                                else "stopped (inactive)"))
+                 for i, j in zip(ii.tolist(), jj.tolist(), strict=True)]
+        rows.sort(key=lambda r: r[0])  # stable: each drone's rows stay in time order
+        self.event_rows += [(tk, "WARN", f"[inactive] drone {i}: {text}") for i, tk, text in rows]
+        if first:
+            flips[0] = True  # every drone's colour at the start
+        ii, jj = np.nonzero(flips.T)
+        rgb = np.array([drone_rgb(i) for i in range(self.n)], dtype=np.uint8)
+        colors = np.where(active[jj, ii][:, None], rgb[ii], INACTIVE_RGB).astype(np.uint8)
+        counts = flips.sum(axis=0)
+        for part, archetype in (("arms", rr.Boxes3D), ("rotors", rr.Ellipsoids3D)):
+            scene.send_split(self.rec, [f"world/drones/{i}/{part}" for i in range(self.n)],
+                             counts, t[jj], archetype.columns(colors=colors))
+        marks = np.flatnonzero(flips.any(axis=1) | lead_flips)
         if len(marks):
-            rgb = np.array([drone_rgb(i) for i in range(self.n)], dtype=np.uint8)
             colors = np.where(active[marks][:, :, None], rgb[None], INACTIVE_RGB)
             scene.log_labels(self.rec, t[marks], leader[marks], self.n, colors)
-        self.prev_active, self.prev_leader = active[-1].copy(), int(leader[-1])
 
     def _emit_overlays(self) -> None:
         if not self.pending_overlays:
@@ -314,9 +309,8 @@ class Recorder:
         try:
             if self.last is not None and self.last[0] != self.last_trail_step:
                 step, t_last, p_last = self.last
-                for i in range(self.n):
-                    ok = np.isfinite(p_last[i]).all()
-                    self.trails.add(i, np.array([t_last]), p_last[i:i + 1], np.array([ok]))
+                self.trails.add(np.array([t_last]), p_last[None],
+                                np.isfinite(p_last).all(axis=1)[None])
             self._emit()
             scene.log_summary(self.rec, result)
             scene.log_events(self.rec, result, self.event_rows)

@@ -8,8 +8,12 @@ labelled marker on every drone, so the team is visible at any zoom.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+
 import numpy as np
+import pyarrow as pa
 import rerun as rr
+import rerun_bindings
 
 from mjquad.io import series
 from mjquad.io.blueprint import TIMELINE
@@ -18,7 +22,7 @@ from mjquad.io.series import drone_rgb
 from mjquad.state import Obstacle
 
 __all__ = ["INACTIVE_RGB", "TIMELINE", "WARN_KINDS", "detour_arc", "drone_rgb", "log_events",
-           "log_series_styles", "log_static", "log_summary", "time_column"]
+           "log_series_styles", "log_static", "log_summary", "send_split", "time_column"]
 
 #: Event kinds logged at WARN level; every other kind is INFO.
 WARN_KINDS = frozenset({"collision", "crash", "crashed", "diverged", "interrupted"})
@@ -46,6 +50,35 @@ def ui(points: float) -> rr.components.Radius:
 def time_column(t_s: np.ndarray) -> rr.TimeColumn:
     """The ``sim_time`` column of sample times t_s (s)."""
     return rr.TimeColumn(TIMELINE, duration=np.asarray(t_s, dtype=np.float64))
+
+
+def time_array(t_s: np.ndarray) -> pa.Array:
+    """The Arrow array of :func:`time_column` (the same nanoseconds)."""
+    return rr.TimeColumn(TIMELINE, duration=np.asarray(t_s, dtype=np.float64)).as_arrow_array()
+
+
+def send_split(rec: rr.RecordingStream, paths: Sequence[str], counts: Sequence[int] | np.ndarray,
+               t_s: np.ndarray | None, columns: Iterable[rr.ComponentColumn]) -> None:
+    """Sends many entities' rows, converted to Arrow once: rows ``[o_i, o_i + counts[i])``
+    (``o_i`` the sum of the counts before) of the times ``t_s`` (s; None: static) and of every
+    column (from an archetype's ``columns()``, rows in entity order) go to ``paths[i]`` as one
+    chunk; an entity without rows is skipped.
+
+    The same chunks as one ``rec.send_columns`` (or ``rec.log(..., static=True)``) per
+    entity, without converting each entity's values to Arrow on its own (a Python call per
+    entity of ~0.1-0.2 ms): the slices are zero-copy views. The chunks go straight to
+    ``rerun_bindings.send_arrow_chunk``, the call ``send_columns`` ends with.
+    """
+    native = rec.to_native()
+    times = None if t_s is None else time_array(t_s)
+    comps = {c.component_descriptor(): c.as_arrow_array() for c in columns}
+    counts = np.asarray(counts, dtype=np.int64)
+    starts = (np.cumsum(counts) - counts).tolist()
+    for path, a, c in zip(paths, starts, counts.tolist(), strict=True):
+        if c:
+            rerun_bindings.send_arrow_chunk(
+                path, timelines={} if times is None else {TIMELINE: times.slice(a, c)},
+                components={d: arr.slice(a, c) for d, arr in comps.items()}, recording=native)
 
 
 def obstacle_archetype(obstacle: Obstacle) -> rr.Boxes3D | rr.Cylinders3D:
@@ -82,23 +115,21 @@ def log_static(rec: rr.RecordingStream, n: int, obstacles: tuple[Obstacle, ...],
     for k, obstacle in enumerate(obstacles):
         rec.log(f"world/obstacles/{k}", obstacle_archetype(obstacle), static=True)
     half_arm, half_sec = 0.5 * ARM_LENGTH_M, 0.5 * ARM_SECTION_M
-    arms = rr.Boxes3D.from_fields(
-        half_sizes=[[half_arm, half_sec, half_sec], [half_sec, half_arm, half_sec]],
-        fill_mode=SOLID)
-    rotors = rr.Ellipsoids3D.from_fields(
-        half_sizes=np.tile([ROTOR_RADIUS_M, ROTOR_RADIUS_M, 0.005], (4, 1)),
-        centers=ROTOR_CENTERS_B)
-    for i in range(n):
-        rgb = drone_rgb(i)
-        rec.log(f"world/drones/{i}/arms", arms, static=True)
-        rec.log(f"world/drones/{i}/rotors", rotors, static=True)
-        rec.log(f"world/drones/{i}/marker", rr.Points3D.from_fields(
-            positions=[[0.0, 0.0, 0.0]], radii=ui(MARKER_PT), show_labels=True), static=True)
-        rec.log(f"world/trails/{i}", rr.LineStrips3D.from_fields(colors=[rgb],
-                                                                 radii=ui(TRAIL_PT)),
-                static=True)
-        rec.log(f"world/references/{i}", rr.Points3D.from_fields(
-            colors=[series.pale(rgb)], radii=ui(POINT_PT)), static=True)
+    ones, ids = [1] * n, range(n)
+    rgb = np.array([drone_rgb(i) for i in ids], dtype=np.uint8)
+    for fmt, columns in (
+            ("world/drones/{}/arms", [*rr.Boxes3D.columns(half_sizes=np.tile(
+                [[half_arm, half_sec, half_sec], [half_sec, half_arm, half_sec]], (n, 1)))
+                .partition([2] * n), *rr.Boxes3D.columns(fill_mode=[SOLID] * n)]),
+            ("world/drones/{}/rotors", rr.Ellipsoids3D.columns(
+                half_sizes=np.tile([ROTOR_RADIUS_M, ROTOR_RADIUS_M, 0.005], (4 * n, 1)),
+                centers=np.tile(ROTOR_CENTERS_B, (n, 1))).partition([4] * n)),
+            ("world/drones/{}/marker", rr.Points3D.columns(
+                positions=np.zeros((n, 3)), radii=[ui(MARKER_PT)] * n, show_labels=[True] * n)),
+            ("world/trails/{}", rr.LineStrips3D.columns(colors=rgb, radii=[ui(TRAIL_PT)] * n)),
+            ("world/references/{}", rr.Points3D.columns(
+                colors=series.pale(rgb), radii=[ui(POINT_PT)] * n))):
+        send_split(rec, [fmt.format(i) for i in ids], ones, None, columns)
     if n >= 2:
         rec.log("world/slots", rr.Points3D.from_fields(radii=ui(POINT_PT),
                                                        colors=[[110, 110, 110]]),
@@ -125,23 +156,30 @@ def log_labels(rec: rr.RecordingStream, t_s: np.ndarray, leader: np.ndarray, n: 
                colors: np.ndarray) -> None:
     """Logs the drones' marker labels and colours at times t_s (k,), each row's leader (k,)
     and colours (k, N, 3): the leader is labelled ``"i leader"``, the others ``"i"``."""
-    when = [time_column(t_s)]
-    for i in range(n):
-        labels = [f"{i} leader" if j == i else str(i) for j in np.asarray(leader, int)]
-        rec.send_columns(f"world/drones/{i}/marker", when, rr.Points3D.columns(
-            labels=labels, colors=np.asarray(colors[:, i], dtype=np.uint8)))
+    k, lead = len(t_s), np.asarray(leader, dtype=int)
+    labels = [f"{i} leader" if j == i else str(i) for i in range(n) for j in lead.tolist()]
+    rgb = np.asarray(colors, dtype=np.uint8).transpose(1, 0, 2).reshape(-1, 3)
+    send_split(rec, [f"world/drones/{i}/marker" for i in range(n)], [k] * n,
+               np.tile(np.asarray(t_s, dtype=np.float64), n),
+               rr.Points3D.columns(labels=labels, colors=rgb))
 
 
 def log_series_styles(rec: rr.RecordingStream,
                       styles: list[tuple[str, str, np.ndarray, str]]) -> None:
-    """Logs the legend name, colour and line width (or markers) of each time series."""
-    for path, name, rgb, kind in styles:
-        if kind == "points":
-            style = rr.SeriesPoints(names=name, colors=[rgb], marker_sizes=[1.5])
-        else:
-            style = rr.SeriesLines(names=name, colors=[rgb],
-                                   widths=[1.0 if kind == "thin" else 1.75])
-        rec.log(f"plots/{path}", style, static=True)
+    """Logs the legend name, colour and line width (or markers) of each time series
+    (statically)."""
+    points = [s for s in styles if s[3] == "points"]
+    lines = [s for s in styles if s[3] != "points"]
+    for group, columns in (
+            (lines, lambda g: rr.SeriesLines.columns(
+                names=[s[1] for s in g], colors=np.array([s[2] for s in g], dtype=np.uint8),
+                widths=[1.0 if s[3] == "thin" else 1.75 for s in g])),
+            (points, lambda g: rr.SeriesPoints.columns(
+                names=[s[1] for s in g], colors=np.array([s[2] for s in g], dtype=np.uint8),
+                marker_sizes=[1.5] * len(g)))):
+        if group:
+            send_split(rec, [f"plots/{s[0]}" for s in group], [1] * len(group), None,
+                       columns(group))
 
 
 def detour_arc(detour: dict, samples: int = 60) -> np.ndarray:

@@ -89,16 +89,16 @@ class Decimated:
     def add(self, block: Trajectory, step0: int) -> None:
         """Adds the block whose first row is control step ``step0`` (0-based)."""
         k = len(block.t_s)
-        steps = step0 + np.arange(k)
         while True:
-            rows = np.flatnonzero(steps % self.stride == 0)
-            room = self.capacity - self.size
-            if len(rows) <= room:
+            first = -step0 % self.stride  # the block's first row at a multiple of the stride
+            rows = slice(first, k, self.stride)  # a view: one copy, into the buffer
+            kept = len(range(first, k, self.stride))
+            if kept <= self.capacity - self.size:
                 break
             self._halve()
         for name, arr in self.arrays.items():
-            arr[self.size:self.size + len(rows)] = getattr(block, name)[rows]
-        self.size += len(rows)
+            arr[self.size:self.size + kept] = getattr(block, name)[rows]
+        self.size += kept
 
     def _halve(self) -> None:
         keep = np.arange(0, self.size, 2)
