@@ -6,7 +6,9 @@ drones and, in the same process and on the very model the simulation compiled, t
 loop). Prints, per team size: the build time, the full-loop and bare real-time factors and their
 ratio, and where one control step's wall time goes:
 
-    physics    MuJoCo's own stepping: the run's steps at the bare mj_step rate
+    physics    dm_control's Physics.step in the loop: MuJoCo's stepping (slower than bare
+               mj_step: the loop's Python evicts MuJoCo's data from the caches between steps)
+               plus dm_control's invalid-state check
     substep    the per-physics-step work of the task: thrust, aerodynamics, ctrl/xfrc, motor lag
     control    sensors (measure and observe), controller and mixer
     guidance   the reference source: radio, leader-follower, formation, avoidance
@@ -99,18 +101,21 @@ def bare_rate(model: mujoco.MjModel, task, steps: int) -> float:
     return steps * model.opt.timestep / (time.perf_counter() - t0)
 
 
-def streamed_walls(sc: scenario.Scenario) -> tuple[float, float]:
+def streamed_walls(sc: scenario.Scenario, repeats: int = 2) -> tuple[float, float]:
     """Wall time of the flight as ``mjquad simulate`` runs it (streamed), without and with
-    the ``.rrd`` written as it goes (writing included, build excluded), s."""
-    walls = []
-    for record in (False, True):
-        built = sim.build(sc)
-        with tempfile.TemporaryDirectory() as tmp:
-            cfg = StreamConfig(rrd_path=Path(tmp) / "run.rrd" if record else None)
-            t0 = time.perf_counter()
-            sim.execute(built, stream=cfg)
-            walls.append(time.perf_counter() - t0)
-    return walls[0], walls[1]
+    the ``.rrd`` written as it goes (reset and writing included, build excluded), s: the
+    fastest of ``repeats`` alternating runs of each (the first run in a process also loads
+    what the streamed path compiles)."""
+    walls: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(repeats):
+        for record in (False, True):
+            built = sim.build(sc)
+            with tempfile.TemporaryDirectory() as tmp:
+                cfg = StreamConfig(rrd_path=Path(tmp) / "run.rrd" if record else None)
+                t0 = time.perf_counter()
+                sim.execute(built, stream=cfg)
+                walls[record].append(time.perf_counter() - t0)
+    return min(walls[False]), min(walls[True])
 
 
 def run_one(n: int, args) -> dict:
@@ -129,6 +134,8 @@ def run_one(n: int, args) -> dict:
     task.fused = compiled
     ctrl.compiled = compiled
     task.before_substep = timers.wrap("substep", task.before_substep)
+    physics = built.env.physics
+    physics.step = timers.wrap("physics", physics.step)
     mix = Mixer.speeds_from_u  # the task makes its mixer at reset: time the method
 
     def timed_mix(mixer, *a, **kw):
@@ -156,7 +163,6 @@ def run_one(n: int, args) -> dict:
     bare = bare_rate(model, task, min(result.physics_steps, 20000))
     rec = streamed_walls(sc) if args.record else None
     phases = {k: timers.s[k] for k in PHASES[:-1]}
-    phases["physics"] = result.sim_time_s / bare  # bare mj_step's time for the same steps
     phases["other"] = wall - sum(phases.values())
     return {"n": n, "status": result.status, "build_s": build_s,
             "kernel_s": task.kernel_load_s, "rtf": result.sim_time_s / wall,
@@ -189,7 +195,9 @@ def main() -> None:
         print(f"{n:>4} {r['build_s']:>8.2f} {r['rtf']:>10.1f} {r['bare']:>10.1f} "
               f"{r['bare'] / r['rtf']:>6.1f}  {share}   [{r['status']}]")
         per_step_us = 1e6 * r["wall"] / (r["steps"] * args.dt / args.control_dt)
-        line = f"     {per_step_us:.0f} us per control step"
+        bare_share = 100 * args.duration / r["bare"] / r["wall"]
+        line = (f"     {per_step_us:.0f} us per control step; the same steps at bare mj_step "
+                f"speed: {bare_share:.1f} % of the loop")
         if r["kernel_s"] and not args.reference:
             line += (f"; build includes {r['kernel_s']:.2f} s to compile or load the fused "
                      "kernel (first process on a machine: compile; later: numba's cache)")
