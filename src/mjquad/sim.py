@@ -45,6 +45,7 @@ from mjquad.parts import Episode, TeamParts
 from mjquad.physics.arena import TeamArena
 from mjquad.physics.mjcf_tree import gc_paused
 from mjquad.physics.rotations import quat_from_euler_zyx
+from mjquad.physics.stepping import LeanPhysics
 from mjquad.physics.vehicle import VehicleParams
 from mjquad.resources import os4_model_path
 from mjquad.state import TeamState
@@ -123,6 +124,8 @@ class CompiledOnceEnvironment(composer.Environment):
     time either, as the base class would (for 100 drones each compile is about 0.15 s of
     writing the tree out as XML). Everything else is composer's: the first reset still runs
     the episode hooks inside ``physics.reset_context()`` on the physics compiled here.
+    The physics is a :class:`~mjquad.physics.stepping.LeanPhysics`: the same steps with less
+    Python around each.
     """
 
     def __init__(self, task: composer.Task, **kwargs: Any) -> None:
@@ -133,6 +136,14 @@ class CompiledOnceEnvironment(composer.Environment):
             # first reset, after the initialize_episode_mjcf hooks, which TeamTask and its
             # entities do not define.
             self._mjcf_never_compiled = False
+
+    def _recompile_physics(self) -> None:
+        """composer's, with :class:`LeanPhysics` in place of ``mjcf.Physics``."""
+        old = getattr(self, "_physics", None)
+        if old:
+            old.free()
+        self._physics = LeanPhysics.from_mjcf_model(self._task.root_entity.mjcf_model)
+        self._physics.legacy_step = self._legacy_step
 
 
 def compile_arena(arena: TeamArena) -> mjcf.Physics:
