@@ -147,8 +147,9 @@ class CompiledOnceEnvironment(composer.Environment):
 
 
 def compile_arena(arena: TeamArena) -> mjcf.Physics:
-    """Compiles the arena's MJCF into a Physics (what the builder reads parameters from)."""
-    return mjcf.Physics.from_mjcf_model(arena.mjcf_model)
+    """Compiles the arena's MJCF into a Physics (what the builder reads parameters from, and
+    what batched tuning steps: a :class:`LeanPhysics`)."""
+    return LeanPhysics.from_mjcf_model(arena.mjcf_model)
 
 
 def vehicle_params(physics: mjcf.Physics, arena: TeamArena) -> VehicleParams:

@@ -194,7 +194,7 @@ class TeamTask(composer.Task):
         data = self._data
         t = float(data.time)
         self._apply_failures(t)
-        state = self.view.state(physics)
+        state = self.view.state_of(data)
         if not np.isfinite(data.qpos.sum() + data.qvel.sum()):  # one sum over the world
             self._check_finite(t, state)  # (the state may have been edited between steps)
         meas = parts.sensors.measure(state, self.rotors.speed_rpm)
@@ -276,8 +276,8 @@ class TeamTask(composer.Task):
         parts = self.parts
         if self._bound_rotors is not self.rotors:
             self._bind(physics)
-        state = self.view.state(physics)
         data = self._data
+        state = self.view.state_of(data)
         t = float(data.time)
         if not np.isfinite(data.qpos.sum() + data.qvel.sum()):  # one sum over the world
             self._check_finite(t, state)
@@ -287,7 +287,7 @@ class TeamTask(composer.Task):
         extras = parts.reference.telemetry()
         extras["wind_W"] = parts.wind(t, state.p_W)
         drag = next((c for c in parts.aero if c.last_force_B is not None), None)
-        extras["drag_W"] = (np.einsum("nij,nj->ni", self.view.rotation(physics), drag.last_force_B)
+        extras["drag_W"] = (np.einsum("nij,nj->ni", self.view.rotation_of(data), drag.last_force_B)
                             if drag is not None
                             else np.zeros((self.n, 3)))
         # The measurement of the state now: recorded with it, and the next step's controllers

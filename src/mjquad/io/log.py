@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
 from mjquad.io.result import Trajectory
@@ -135,3 +137,45 @@ class TrajectoryLog:
         blocks = [*self._full, {key: a[:self._k] for key, a in self._block.items()}]
         return Trajectory(**{key: np.concatenate([b[key] for b in blocks])
                              for key in self._layout})
+
+
+class FieldLog(TrajectoryLog):
+    """A :class:`TrajectoryLog` that keeps only some fields (batched tuning reads six of the
+    21: a 200-drone world then writes a third of the bytes per step).
+
+    Args:
+        n_drones: Team size N.
+        fields: Names of :class:`~mjquad.io.result.Trajectory` fields to keep.
+
+    Raises:
+        ValueError: for a name that is not a Trajectory field.
+    """
+
+    def __init__(self, n_drones: int, fields: tuple[str, ...]) -> None:
+        unknown = [f for f in fields if f not in _FIELDS]
+        if unknown or not fields:
+            raise ValueError(f"FieldLog fields must be among {_FIELDS}, got {fields!r}")
+        self.fields = tuple(dict.fromkeys(fields))
+        super().__init__(n_drones)
+        self._layout = {k: self._layout[k] for k in self.fields}
+        self._block = self._new_block()
+
+    def append(self, t_s: float, state: TeamState, ref: Reference, u: np.ndarray,
+               rotors: RotorBank, thrust_n: np.ndarray, active: np.ndarray,
+               z_meas_m: np.ndarray, extras: dict | None = None) -> None:
+        """As :meth:`TrajectoryLog.append`, the kept fields only."""
+        if self._k == self._rows:
+            self._full.append(self._block)
+            self._block, self._k = self._new_block(), 0
+        values = sample_values(t_s, state, ref, u, rotors, thrust_n, active, z_meas_m, extras,
+                               self.n)
+        b, k = self._block, self._k
+        for key in self.fields:
+            b[key][k] = values[key]
+        self._k = k + 1
+
+    def freeze(self) -> SimpleNamespace:  # type: ignore[override]
+        """The kept fields, stacked, as attributes named as the Trajectory's: (T, ...) each."""
+        blocks = [*self._full, {key: a[:self._k] for key, a in self._block.items()}]
+        return SimpleNamespace(**{key: np.concatenate([b[key] for b in blocks])
+                                  for key in self.fields})

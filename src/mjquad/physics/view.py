@@ -37,9 +37,13 @@ class TeamView:
 
     def state(self, physics: mjcf.Physics) -> TeamState:
         """The team's current state (copies), read from qpos/qvel."""
-        qpos, qvel = physics.data.qpos, physics.data.qvel
-        pq = qpos[self.qpos_idx]
-        vw = qvel[self.qvel_idx]
+        return self.state_of(physics.data)
+
+    def state_of(self, data) -> TeamState:
+        """:meth:`state` from a data object with ``qpos`` and ``qvel`` (dm_control's wrapper or
+        the raw ``mujoco.MjData``, which the control loop binds once: cheaper per call)."""
+        pq = data.qpos[self.qpos_idx]
+        vw = data.qvel[self.qvel_idx]
         return TeamState(p_W=pq[:, :3], q_WB=pq[:, 3:], v_W=vw[:, :3], w_B=vw[:, 3:])
 
     def set_state(self, physics: mjcf.Physics, state: TeamState) -> None:
@@ -49,7 +53,11 @@ class TeamView:
 
     def rotation(self, physics: mjcf.Physics) -> np.ndarray:
         """R_WB of each drone from the kinematics MuJoCo last computed, (N, 3, 3)."""
-        return physics.data.xmat[self.body_ids].reshape(self.n, 3, 3)
+        return self.rotation_of(physics.data)
+
+    def rotation_of(self, data) -> np.ndarray:
+        """:meth:`rotation` from a data object with ``xmat`` (as :meth:`state_of`)."""
+        return data.xmat[self.body_ids].reshape(self.n, 3, 3)
 
     def rotor_height(self, physics: mjcf.Physics) -> np.ndarray:
         """World height of each rotor hub, (N, 4), m."""

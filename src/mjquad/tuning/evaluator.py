@@ -27,6 +27,7 @@ Cost terms per test, summed over the loop's tests (see :mod:`mjquad.tuning.cases
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import signal
 from concurrent.futures import ProcessPoolExecutor
@@ -36,6 +37,7 @@ import numpy as np
 from mjquad import sim
 from mjquad.control.base import Controller
 from mjquad.factories import aero_parts
+from mjquad.io.log import FieldLog
 from mjquad.io.scenario import Physics
 from mjquad.parts import Episode, TeamParts
 from mjquad.physics.arena import TeamArena
@@ -74,6 +76,8 @@ CHUNK_SIZE = 50
 SPACING_M = 25.0
 #: A drone farther than this from its reference, m, or tilted more, rad, has failed.
 ENVELOPE_M, MAX_TILT_RAD = 15.0, 1.4
+#: What the costs read of a rollout's samples (the rest of the Trajectory is not logged).
+LOGGED = ("t_s", "p_W", "q_WB", "w_B", "p_ref_W", "u")
 TERMS = ("mse", "overshoot", "tracking", "gust", "oscillation", "saturation", "unstable")
 
 
@@ -88,6 +92,7 @@ class _TestController(Controller):
         self.inner = inner
         self.params = inner.params
         self.att = attitude_rows
+        self.att_rows = np.flatnonzero(attitude_rows)  # integer rows: cheaper than the mask
         self.rpy_d = rpy_d
         self.failed = np.zeros(len(attitude_rows), dtype=bool)
 
@@ -97,16 +102,20 @@ class _TestController(Controller):
 
     def compute(self, meas, ref, dt_s):
         u = self.inner.compute(meas, ref, dt_s)
-        if self.att.any():
+        rows = self.att_rows
+        if rows.size:
             p = self.inner.params
-            c = np.cos(meas.rpy_rad[:, 0]) * np.cos(meas.rpy_rad[:, 1])
+            rpy = meas.rpy_rad[rows]
+            c = np.cos(rpy[:, 0]) * np.cos(rpy[:, 1])
             u_att = self.inner.attitude(meas, self.rpy_d, dt_s)
-            u[self.att, 0] = p.mass_kg * p.gravity_mps2 / np.maximum(c[self.att], 0.2)
-            u[self.att, 1:] = u_att[self.att]
-        far = np.linalg.norm(meas.p_W - ref.p_W, axis=1) > ENVELOPE_M
+            u[rows, 0] = p.mass_kg * p.gravity_mps2 / np.maximum(c, 0.2)
+            u[rows, 1:] = u_att[rows]
+        d = meas.p_W - ref.p_W
+        far = np.sqrt(np.add.reduce(d * d, axis=1)) > ENVELOPE_M  # np.linalg.norm's sum
         tilted = np.abs(meas.rpy_rad[:, :2]).max(axis=1) > MAX_TILT_RAD
         self.failed |= far | tilted
-        u[self.failed] = 0.0
+        if self.failed.any():
+            u[self.failed] = 0.0
         return u
 
     def attitude(self, meas, rpy_d: np.ndarray, dt_s: float) -> np.ndarray:
@@ -314,7 +323,8 @@ class Evaluator:
             state = TeamState(hold, quat_from_euler_zyx(np.zeros((n, 3))), np.zeros((n, 3)),
                               np.zeros((n, 3)))
             task = TeamTask(arena, parts, Episode(state, initial_rotor_rpm="hover"),
-                            control_timestep_s=self.cdt, end_on_crash=False)
+                            control_timestep_s=self.cdt, end_on_crash=False,
+                            log_factory=functools.partial(FieldLog, fields=LOGGED))
             cache[(n, gust)] = (physics, task, z_landed)
         return cache[(n, gust)]
 
