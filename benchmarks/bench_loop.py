@@ -6,9 +6,10 @@ drones and, in the same process and on the very model the simulation compiled, t
 loop). Prints, per team size: the build time, the full-loop and bare real-time factors and their
 ratio, and where one control step's wall time goes:
 
-    physics    dm_control's Physics.step in the loop: MuJoCo's stepping (slower than bare
-               mj_step: the loop's Python evicts MuJoCo's data from the caches between steps)
-               plus dm_control's invalid-state check
+    physics    Physics.step in the loop (mjquad's LeanPhysics: dm_control's legacy step with
+               its invalid-state check, in about 1 us of Python): MuJoCo's stepping, slower
+               than bare mj_step because the loop's Python evicts MuJoCo's data from the
+               caches between steps
     substep    the per-physics-step work of the task: thrust, aerodynamics, ctrl/xfrc, motor lag
     control    sensors (measure and observe), controller and mixer
     guidance   the reference source: radio, leader-follower, formation, avoidance

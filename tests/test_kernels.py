@@ -106,3 +106,32 @@ def test_the_kernels_rotor_loads_equal_bem_on_every_inflow_branch():
             want = [ref.thrust_ratio[i, r], ref.torque_ratio[i, r], *ref.hub_force_B[i, r],
                     *ref.rolling_moment_B[i, r]]
             np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("n", [1, 5, 40])
+def test_body_to_world_is_the_rotation_of_each_body(n):
+    """R_WB f_B from MuJoCo's xmat rows, against einsum to rounding (3 products summed)."""
+    rng = np.random.default_rng(n)
+    q = rng.standard_normal((n + 2, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    xmat = np.empty((n + 2, 9))
+    for b in range(n + 2):
+        mujoco.mju_quat2Mat(xmat[b], q[b])
+    body_ids = rng.permutation(n + 2)[:n].astype(np.int64)
+    f_B = rng.uniform(-3, 3, (n, 3))
+    out = np.empty((n, 3))
+    kernels.body_to_world(xmat, body_ids, f_B, out)
+    expect = np.einsum("nij,nj->ni", xmat[body_ids].reshape(n, 3, 3), f_B)
+    np.testing.assert_allclose(out, expect, rtol=0, atol=4 * np.finfo(float).eps * 3 * 3)
+    # A rotation keeps lengths.
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), np.linalg.norm(f_B, axis=1),
+                               rtol=1e-14)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("where", ["a", "b"])
+def test_all_finite_finds_any_non_finite_element(bad, where):
+    a, b = np.zeros(7), np.full(6, 1e308)  # huge but finite: a sum would overflow
+    assert kernels.all_finite(a, b)
+    (a if where == "a" else b)[3] = bad
+    assert not kernels.all_finite(a, b)

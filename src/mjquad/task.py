@@ -30,6 +30,7 @@ from mjquad.physics.mixer import Mixer
 from mjquad.physics.rotations import quat_to_rotmat
 from mjquad.physics.rotor import RotorBank
 from mjquad.physics.view import TeamView
+from mjquad.physics.wind import WindField
 from mjquad.state import Event, Measurement, TeamState
 from mjquad.team.reference import ReferenceSource
 
@@ -184,6 +185,8 @@ class TeamTask(composer.Task):
         self._drag_comp = next((c for c in parts.aero if isinstance(c, BodyDrag)), None)
         self._drag_out = np.zeros((n, 3))
         self._still_air = np.zeros((n, 3))
+        # A field that keeps WindField's __call__ returns zeros everywhere: pass those.
+        self._air_still = type(parts.wind).__call__ is WindField.__call__
         self._wrench_B = np.zeros((n, 3, 2))
         self.thrust_n = np.zeros((n, 4))
 
@@ -195,7 +198,7 @@ class TeamTask(composer.Task):
         t = float(data.time)
         self._apply_failures(t)
         state = self.view.state_of(data)
-        if not np.isfinite(data.qpos.sum() + data.qvel.sum()):  # one sum over the world
+        if not kernels.all_finite(data.qpos, data.qvel):  # one pass over the world
             self._check_finite(t, state)  # (the state may have been edited between steps)
         meas = parts.sensors.measure(state, self.rotors.speed_rpm)
         parts.wind.step(self.cdt, state.v_W)
@@ -244,7 +247,7 @@ class TeamTask(composer.Task):
             self._bind(physics)
         pre, post = self._kernel_args
         thrust = np.empty((self.n, 4))
-        if self._kernel.needs_wind:
+        if self._kernel.needs_wind and not self._air_still:
             data = self._data
             wind = np.ascontiguousarray(
                 self.parts.wind(float(data.time), data.qpos[self._p_idx]), float)
@@ -279,17 +282,19 @@ class TeamTask(composer.Task):
         data = self._data
         state = self.view.state_of(data)
         t = float(data.time)
-        if not np.isfinite(data.qpos.sum() + data.qvel.sum()):  # one sum over the world
+        if not kernels.all_finite(data.qpos, data.qvel):
             self._check_finite(t, state)
         self._check_contacts(physics, t, state)
         if self.status == "completed" and parts.reference.status == "blocked":
             self._end("blocked", parts.reference.message, t, -1)
         extras = parts.reference.telemetry()
-        extras["wind_W"] = parts.wind(t, state.p_W)
+        extras["wind_W"] = self._still_air if self._air_still else parts.wind(t, state.p_W)
         drag = next((c for c in parts.aero if c.last_force_B is not None), None)
-        extras["drag_W"] = (np.einsum("nij,nj->ni", self.view.rotation_of(data), drag.last_force_B)
-                            if drag is not None
-                            else np.zeros((self.n, 3)))
+        drag_W = np.zeros((self.n, 3))
+        if drag is not None:
+            kernels.body_to_world(data.xmat, self.view.body_ids,
+                                  np.ascontiguousarray(drag.last_force_B, float), drag_W)
+        extras["drag_W"] = drag_W
         # The measurement of the state now: recorded with it, and the next step's controllers
         # receive this same one (MeasurementSensor.observe / measure).
         seen = parts.sensors.observe(state, self.rotors.speed_rpm)

@@ -313,16 +313,42 @@ def substep(xmat, qvel, site_xpos, ctrl, xfrc, body_ids, qvel_idx, site_ids, thr
     return clipped
 
 
+@numba.njit(cache=True, nogil=True, fastmath=False)
+def body_to_world(xmat, body_ids, f_B, out):
+    """``out[i] = R_WB f_B[i]`` with R_WB body ``body_ids[i]``'s rotation in MuJoCo's ``xmat``
+    (nbody, 9), for (N, 3) vectors (the reference: ``einsum("nij,nj->ni", R, f_B)``, equal to
+    rounding: the sums here run in index order)."""
+    for i in range(f_B.shape[0]):
+        b = body_ids[i]
+        for r in range(3):
+            out[i, r] = (xmat[b, 3 * r] * f_B[i, 0] + xmat[b, 3 * r + 1] * f_B[i, 1]
+                         + xmat[b, 3 * r + 2] * f_B[i, 2])
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False)
+def all_finite(a, b):
+    """Whether every element of the 1-D arrays ``a`` and ``b`` is finite (``qpos``, ``qvel``)."""
+    for x in a:
+        if not np.isfinite(x):
+            return False
+    for x in b:  # noqa: SIM110  (explicit loops compile to a tight scan; no generators)
+        if not np.isfinite(x):
+            return False
+    return True
+
+
 def warm_up() -> float:
-    """Compiles the kernel, or loads it from numba's cache, with a one-drone call on dummy
+    """Compiles the kernels, or loads them from numba's cache, with one-drone calls on dummy
     arrays; returns the seconds it took (0 when already loaded in this process). The builder
     calls it, so that the stepping loop never pays the compile."""
-    if substep.signatures:
+    if substep.signatures and body_to_world.signatures and all_finite.signatures:
         return 0.0
     import time
 
     t0 = time.perf_counter()
     z = np.zeros
+    body_to_world(z((2, 9)), np.ones(1, np.int64), z((1, 3)), z((1, 3)))
+    all_finite(z(7), z(6))
     substep(z((1, 9)), z(6), z((4, 3)), z(8), z((1, 6)), z(1, np.int64),
             np.arange(6, dtype=np.int64)[None], np.arange(4, dtype=np.int64)[None],
             np.arange(4, dtype=np.int64)[None], np.arange(4, 8, dtype=np.int64)[None],
