@@ -159,11 +159,17 @@ class Guide:
                 self._v = np.append(delta / dist * self.mission.speed, 0.0)
 
     def advance_on_path(self, t: float, dt: float) -> bool:
-        """:meth:`advance` in its common case, cheaper: on the path, departed, no obstacle
-        mapped (then no member's position matters). Returns False, and does nothing, in any
-        other case (call :meth:`advance`)."""
-        if self.mode != "path" or t < self.mission.depart_s or self.cells \
-                or self._clustered_from != 0:
+        """:meth:`advance` in its common cases, cheaper: waiting for the departure, done, or on
+        the path with no obstacle mapped (then no member's position matters). Returns False,
+        and does nothing, in any other case (call :meth:`advance`)."""
+        if self.mode == "done":
+            self._v = np.zeros(3)  # as advance: hold where the mission ended
+            return True
+        if self.mode == "path" and t < self.mission.depart_s:
+            self._set_path_point()
+            self._v = np.zeros(3)  # as advance: waiting for the departure time
+            return True
+        if self.mode != "path" or self.cells or self._clustered_from != 0:
             return False
         m = self.mission
         legs = self._legs
