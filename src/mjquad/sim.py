@@ -333,17 +333,17 @@ def execute_from_current(b: Built, *, stop: StopFn | None = None,
     try:
         ts = env.step(no_action)
         while True:
-            t = float(env.physics.data.time)
             if streamed and task.sensed:  # hits go to the recording as they come
                 log.sense(task.sensed)
                 task.sensed.clear()
             if progress is not None:
-                progress(t)
+                progress(float(env.physics.data.time))
             if ts.last():
                 status, message = task.status, task.message
                 break
             why = stop() if stop is not None else None
             if why:
+                t = float(env.physics.data.time)
                 status = "interrupted"
                 message = f"t={t:.2f} s: interrupted" + (
                     f" by {why}" if isinstance(why, str) else "")
