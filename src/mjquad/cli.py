@@ -157,8 +157,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from mjquad.io.stream import StreamConfig
 
     with StopSignals() as signals:
-        if args.seed is not None and args.seed < 0:
-            raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
+        _check_seed(args.seed)
         sc = scenario.load(args.scenario)
         controller = args.controller or sc.controller.type
         seed = sc.seed if args.seed is None else args.seed
@@ -167,10 +166,8 @@ def _simulate(args: argparse.Namespace) -> int:
         mjson = args.metrics or Path("runs") / f"{stem}.json"
         saved = args.result or Path("runs") / f"{stem}.npz"
         rate = _record_rate(args.record_rate, sc)
-        _check_writable(mjson, "--metrics")
-        _check_writable(saved, "--result")
-        if not args.no_record:
-            _check_writable(rrd, "--out")
+        _check_outputs({"--metrics": mjson, "--result": saved,
+                        **({} if args.no_record else {"--out": rrd})}, sc.source)
         progress = _progress(args, sc.duration_s)
         built = sim.build(sc, controller=args.controller, gains=args.gains, seed=seed)
         cfg = StreamConfig(rrd_path=None if args.no_record else rrd, rate_hz=rate)
@@ -227,18 +224,37 @@ def _interrupted(signals, what: str) -> None:
           flush=True)
 
 
+def _check_seed(seed: int | None) -> None:
+    """``--seed`` within the range the environment's random state takes (exit 2)."""
+    if seed is not None and not 0 <= seed <= 2**32 - 1:
+        raise ValueError(f"--seed = {seed}: must be an integer in 0 .. 4294967295 (2**32 - 1)")
+
+
+def _check_outputs(outputs: dict[str, Path], source: str) -> None:
+    """Every output writable, no two the same file, none the scenario file (exit 2)."""
+    seen = {Path(source).resolve(): "the scenario file"}
+    for flag, path in outputs.items():
+        _check_writable(path, flag)
+        where = path.resolve()
+        if where in seen:
+            raise ValueError(f"{flag} = {path}: is also {seen[where]}; give each its own path")
+        seen[where] = f"the {flag} file"
+
+
 def _check_writable(path: Path, flag: str) -> None:
     """Fails before a long run, not after it, when an output cannot be written (exit 2)."""
     import os
 
     if path.exists() and path.is_dir():
         raise ValueError(f"{flag} = {path}: is a directory, expected a file path")
+    if blocker := next((a for a in path.parents if a.exists() and not a.is_dir()), None):
+        raise ValueError(f"cannot write {path} ({flag}): {blocker} is a file, not a folder")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise ValueError(f"cannot write {path}: {e.strerror or e}") from None
+        raise ValueError(f"cannot write {path} ({flag}): {e.strerror or e}") from None
     if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise ValueError(f"cannot write {path}: permission denied")
+        raise ValueError(f"cannot write {path} ({flag}): permission denied")
 
 
 def _write(write, path: Path) -> Path:
@@ -256,14 +272,15 @@ def _compare(args: argparse.Namespace) -> int:
     from mjquad.io.stream import StreamConfig
 
     with StopSignals() as signals:
-        if args.seed is not None and args.seed < 0:
-            raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
+        _check_seed(args.seed)
+        if len(set(args.controllers)) < len(args.controllers):
+            raise ValueError(f"--controllers {' '.join(args.controllers)}: one is given twice")
         sc = scenario.load(args.scenario)
         seed = sc.seed if args.seed is None else args.seed
         png = args.png or Path("runs") / f"compare_{sc.name}.png"
         mjson = args.metrics or Path("runs") / f"compare_{sc.name}.json"
-        _check_writable(mjson, "--metrics")
-        _check_writable(png, "--png")
+        _check_outputs({"--metrics": mjson, "--png": png}, sc.source)
+        _compare_checks(sc, args.controllers, png)
         results = []
         for ctrl in args.controllers:
             progress = _progress(args, sc.duration_s)
@@ -286,6 +303,28 @@ def _compare(args: argparse.Namespace) -> int:
                          f"{png}")
             return signals.exit_code
     return EXIT_OK if all(r.status == "completed" for r in results) else EXIT_RUN_FAILED
+
+
+def _compare_checks(sc, controllers: list[str], png: Path) -> None:
+    """Before the first flight: every controller's gains and the figure's format (exit 2)."""
+    from mjquad.io import gains as gains_mod
+
+    try:
+        from matplotlib.backend_bases import FigureCanvasBase
+    except ImportError:
+        raise MissingDependencyError('figures need matplotlib: pip install "mjquad[figures]"') \
+            from None
+
+    for ctrl in controllers:
+        try:
+            gains_mod.load(ctrl, sc.controller.gains)
+        except gains_mod.GainsError as e:
+            raise ValueError(f"{sc.source}: controller.gains = {sc.controller.gains!r}: {e} "
+                             "(flown by each of --controllers)") from None
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if png.suffix and png.suffix[1:].lower() not in formats:
+        raise ValueError(f"--png = {png}: unknown figure format {png.suffix!r} (one of "
+                         f"{', '.join('.' + f for f in sorted(formats))})")
 
 
 def _tune(args: argparse.Namespace) -> int:

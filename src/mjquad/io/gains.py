@@ -22,6 +22,12 @@ class GainsError(ValueError):
     """A gain file is unreadable or invalid; the message names file, key and value."""
 
 
+#: Keys the gains dataclasses do not range-check themselves: bounds and bands, >= 0 (0 turns
+#: the integral off; a negative bound would clip every integral to the wrong side).
+NON_NEGATIVE = {"pid": ("z_int_limit_m_s", "xy_int_limit_m_s", "int_band_m"),
+                "backstepping": ("int_limit_rad_s",)}
+
+
 def resolve(controller: str, name_or_path: str | Path) -> Path:
     """A preset name (``default`` -> ``gains/pid_default.toml``) or a path."""
     p = Path(name_or_path)
@@ -56,12 +62,22 @@ def from_dict(controller: str, raw: dict[str, Any], *, source: str = "<memory>")
             ``<file>: <reason>`` for a range the gains dataclass rejects.
     """
     _check_controller(controller)
-    if controller not in raw or not isinstance(raw[controller], dict):
+    if controller in raw and not isinstance(raw[controller], dict):
+        err = schema.SchemaError(controller, raw[controller], f"must be a table ([{controller}])")
+        raise GainsError(f"{source}: {err}")
+    if controller not in raw:
         raise GainsError(f"{source}: missing table [{controller}]")
     try:
-        return schema.load(CONTROLLERS[controller].gains_type, raw[controller], path=controller)
+        gains = schema.load(CONTROLLERS[controller].gains_type, raw[controller],
+                            path=controller)
     except (TypeError, ValueError) as e:  # SchemaError, or the dataclass's __post_init__
         raise GainsError(f"{source}: {e}") from None
+    for name in NON_NEGATIVE.get(controller, ()):
+        if getattr(gains, name, 0.0) < 0:
+            err = schema.SchemaError(f"{controller}.{name}", raw[controller][name],
+                                     "must be a number >= 0")
+            raise GainsError(f"{source}: {err}")
+    return gains
 
 
 def _check_controller(controller: str) -> None:

@@ -10,6 +10,7 @@ Unknown keys, wrong types and impossible values raise :class:`ScenarioError` wit
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import math
 from collections.abc import Callable, Iterable
@@ -20,10 +21,12 @@ from typing import Any
 from mjquad.io import tomlfile
 from mjquad.io.scenario_rules import (  # noqa: F401  (re-exported)
     MAX_DURATION_S,
+    file_rules,
     hull_radius_m,
     rules,
 )
 from mjquad.io.schema import (
+    TOO_BIG,
     SchemaError,
     all_of,
     boolean,
@@ -64,7 +67,35 @@ _WIND_KINDS = _registry("mjquad.physics.wind", "WIND_KINDS")
 
 
 def _nonzero(v: list) -> str | None:
-    return "must not be the zero vector" if math.hypot(*v) == 0 else None
+    if math.hypot(*v) == 0:
+        return "must not be the zero vector"
+    if sum(x * x for x in v) == 0:  # the field normalises it by its squared length
+        return "is too short to give a direction (scale it up)"
+    return None
+
+
+#: Largest seed: the environment seeds numpy's legacy ``RandomState`` (32 bits).
+MAX_SEED = 2**32 - 1
+
+
+def _seed(v: Any) -> str | None:
+    return index(v) or (None if v <= MAX_SEED else f"must be <= {MAX_SEED} (2**32 - 1)")
+
+
+def _duration(v: Any) -> str | None:
+    """A number > 0; its upper bound is the rule's (``must be <= 86400 s``)."""
+    err = positive(v)
+    return None if err == TOO_BIG else err
+
+
+def _file_name(v: Any) -> str | None:
+    """A run name: it names the output files (``runs/<name>_<controller>_seed<N>.json``)."""
+    if text(v):
+        return text(v)
+    if not v.strip() or v.strip(".") == "":
+        return "must be a non-empty name"
+    bad = sorted({c for c in v if c in "/\\" or not c.isprintable()})
+    return f"must be usable as a file name (no {' '.join(map(repr, bad))})" if bad else None
 
 
 # ---------------------------------------------------------------------------------- sections
@@ -271,11 +302,13 @@ class ObstacleKeys:
 class Scenario:
     """One experiment, as written in its TOML file (defaults filled in)."""
 
-    name: str = key(check=text, doc="Name of the run (default: the file's stem)")
+    name: str = key(check=_file_name, doc="Name of the run and of its output files "
+                    "(default: the file's stem)")
     description: str = key("", check=text, doc="One sentence on what the scenario shows")
-    duration_s: float = key(20.0, check=positive, unit="s",
+    duration_s: float = key(20.0, check=_duration, unit="s",
                             doc="Simulated time, at most one day (86400 s)")
-    seed: int = key(0, check=index, doc="Seed of every random draw (noise, radio, wind)")
+    seed: int = key(0, check=_seed, doc="Seed of every random draw (noise, radio, wind), "
+                    "0 .. 2**32 - 1")
     physics: Physics = section(Physics, doc="Stepping and modelled effects")
     controller: ControllerCfg = section(ControllerCfg, doc="Controller and gains")
     team: Team = section(Team, doc="Drones and formation")
@@ -296,20 +329,30 @@ class Scenario:
 def resolve(name_or_path: str | Path) -> Path:
     """A built-in scenario name (``obstacle``) or a path to a TOML file."""
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+    if str(name_or_path).strip() and p.is_dir():
+        raise ScenarioError(f"{p}: is a folder, expected a scenario TOML file or a built-in "
+                            "name")
+    if str(name_or_path).strip() and (p.suffix == ".toml" or p.exists()):
         return p
     candidate = scenario_dir() / f"{name_or_path}.toml"
-    if candidate.exists():
+    if str(name_or_path).strip() and candidate.exists():
         return candidate
     known = ", ".join(sorted(x.stem for x in scenario_dir().glob("*.toml")))
     raise ScenarioError(f"unknown scenario {str(name_or_path)!r} (built-in: {known})")
 
 
 def load(name_or_path: str | Path) -> Scenario:
-    """Reads and validates a scenario; raises :class:`ScenarioError` with a one-line message."""
+    """Reads and validates a scenario file (:func:`from_dict`, then the file-only rules and
+    the gain reference); raises :class:`ScenarioError` with a one-line message."""
     path = resolve(name_or_path)
     raw = tomlfile.read(path, ScenarioError)
-    return from_dict(raw, source=str(path), default_name=path.stem)
+    sc = from_dict(raw, source=str(path), default_name=path.stem)
+    try:
+        file_rules(sc, raw)
+    except SchemaError as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    check_gains_reference(sc)
+    return sc
 
 
 def from_dict(raw: dict[str, Any], *, source: str = "<memory>",
@@ -323,7 +366,55 @@ def from_dict(raw: dict[str, Any], *, source: str = "<memory>",
     """
     try:
         sc = load_schema(Scenario, raw, defaults={"name": default_name, "source": source})
+        sc = _derived_defaults(sc, raw)
         rules(sc, raw)
+        sc = _gains_beside(sc)
     except SchemaError as e:
         raise ScenarioError(f"{source}: {e}") from None
     return sc
+
+
+def _derived_defaults(sc: Scenario, raw: dict[str, Any]) -> Scenario:
+    """Defaults that follow other keys: an unset ``physics.record_rate_hz`` is at most the
+    control rate (a 20 Hz controller records at 20 Hz, not at the 25 Hz default)."""
+    ph = sc.physics
+    control_hz = 1.0 / ph.control_timestep_s
+    if "record_rate_hz" not in raw.get("physics", {}) and ph.record_rate_hz > control_hz:
+        sc = dataclasses.replace(sc, physics=dataclasses.replace(ph, record_rate_hz=control_hz))
+    return sc
+
+
+def _gains_beside(sc: Scenario) -> Scenario:
+    """A relative ``controller.gains`` path missing from the working directory but present in
+    the scenario file's folder, as that file's absolute path (a scenario and its gain file
+    move together)."""
+    p = Path(sc.controller.gains)
+    if (p.suffix != ".toml" and len(p.parts) < 2) or p.is_absolute() or p.exists() \
+            or sc.source == "<memory>":
+        return sc  # a preset name, or a path found as given
+    beside = Path(sc.source).parent / p
+    if not beside.is_file():
+        return sc
+    return dataclasses.replace(
+        sc, controller=dataclasses.replace(sc.controller, gains=str(beside.resolve())))
+
+
+def check_gains_reference(sc: Scenario) -> None:
+    """``controller.gains`` is a preset of ``controller.type`` or an existing gain file.
+
+    Raises:
+        ScenarioError: ``<file>: controller.gains = <value>: <reason>``.
+    """
+    from mjquad.io import gains as gains_mod
+
+    ref = sc.controller.gains
+    try:
+        path = gains_mod.resolve(sc.controller.type, ref)
+    except gains_mod.GainsError as e:
+        raise ScenarioError(f"{sc.source}: {SchemaError('controller.gains', ref, str(e))}") \
+            from None
+    if not path.is_file():
+        why = "is a folder, expected a gain file" if path.is_dir() else "no such gain file" + (
+            "" if Path(ref).is_absolute() else
+            " (looked in the working directory and in the scenario's folder)")
+        raise ScenarioError(f"{sc.source}: {SchemaError('controller.gains', ref, why)}")

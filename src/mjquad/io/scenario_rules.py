@@ -16,6 +16,13 @@ if TYPE_CHECKING:
 
 #: Longest scenario, s (one day of simulated time).
 MAX_DURATION_S = 86400.0
+#: Shortest physics timestep, s (below it a run would never end).
+MIN_TIMESTEP_S = 1e-6
+#: The ``[wind]`` keys each kind reads (the others must keep their defaults).
+WIND_KEYS = {"none": (), "constant": ("speed_mps", "direction"),
+             "gusts": ("speed_mps", "direction", "period_s", "duration_s"),
+             "turbulence": ("speed_mps", "direction", "intensity", "sigma_mps", "height_m")}
+
 
 def rules(sc: Scenario, raw: dict[str, Any]) -> None:
     """The rules that involve several keys (the loader has checked each key on its own).
@@ -43,6 +50,9 @@ def rules(sc: Scenario, raw: dict[str, Any]) -> None:
     if ph.timestep_s > 0.01:
         raise SchemaError("physics.timestep_s", ph.timestep_s,
                           "must be <= 0.01 s for the rotor dynamics")
+    if ph.timestep_s < MIN_TIMESTEP_S:
+        raise SchemaError("physics.timestep_s", ph.timestep_s,
+                          f"must be >= {MIN_TIMESTEP_S:g} s")
     ratio = ph.control_timestep_s / ph.timestep_s
     if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
         raise SchemaError("physics.control_timestep_s", ph.control_timestep_s,
@@ -56,6 +66,9 @@ def rules(sc: Scenario, raw: dict[str, Any]) -> None:
     if ph.control_timestep_s > sc.duration_s:
         raise SchemaError("physics.control_timestep_s", ph.control_timestep_s,
                           f"must not exceed duration_s = {sc.duration_s}")
+    if ph.guidance_timestep_s > sc.duration_s:
+        raise SchemaError("physics.guidance_timestep_s", ph.guidance_timestep_s,
+                          f"must not exceed duration_s = {sc.duration_s}")
     t = sc.team
     if t.leader >= t.size:
         raise SchemaError("team.leader", t.leader, f"must be < team.size = {t.size}")
@@ -64,6 +77,9 @@ def rules(sc: Scenario, raw: dict[str, Any]) -> None:
                           f"needs one offset per drone (team.size = {t.size})")
     if t.formation == "custom" and not t.offsets_m:
         raise SchemaError("team.formation", t.formation, "'custom' needs team.offsets_m")
+    if t.formation != "custom" and t.offsets_m:
+        raise SchemaError("team.offsets_m", [list(o) for o in t.offsets_m],
+                          f"is only used with team.formation = 'custom' (not {t.formation!r})")
     if t.size > 1000:
         raise SchemaError("team.size", t.size, "must be <= 1000")
     for k, r in enumerate(sc.reconfigure):
@@ -73,12 +89,21 @@ def rules(sc: Scenario, raw: dict[str, Any]) -> None:
         if r.at_s > sc.duration_s:
             raise SchemaError(f"reconfigure[{k}].at_s", r.at_s,
                               f"is after duration_s = {sc.duration_s}")
+        if k and r.at_s < sc.reconfigure[k - 1].at_s:
+            raise SchemaError(f"reconfigure[{k}].at_s", r.at_s,
+                              f"is before reconfigure[{k - 1}].at_s = "
+                              f"{sc.reconfigure[k - 1].at_s:g} (list the changes in time order)")
     for k, f in enumerate(sc.failures):
         if f.drone >= t.size:
             raise SchemaError(f"failures[{k}].drone", f.drone, f"must be < team.size = {t.size}")
         if f.at_s > sc.duration_s:
             raise SchemaError(f"failures[{k}].at_s", f.at_s,
                               f"is after duration_s = {sc.duration_s}")
+        first = next(j for j, g in enumerate(sc.failures) if g.drone == f.drone)
+        if first != k:
+            raise SchemaError(f"failures[{k}].drone", f.drone,
+                              f"already fails in failures[{first}] (at_s = "
+                              f"{sc.failures[first].at_s:g})")
     for k, ob in enumerate(sc.obstacles):
         if ob.center_m[2] - (ob.size_m[2] if ob.shape == "box" else ob.size_m[1]) / 2 < -1e-9:
             raise SchemaError(f"obstacles[{k}].center_m", list(ob.center_m),
@@ -97,6 +122,7 @@ def rules(sc: Scenario, raw: dict[str, Any]) -> None:
             raise SchemaError("team.formation", t.formation, str(e)) from None
     if t.size > 1:
         _spacing_rule(sc)
+    _mission_end_rule(sc)
     if sc.mission.speed_mps >= sc.safety.max_speed_mps:
         raise SchemaError("mission.speed_mps", sc.mission.speed_mps,
                           f"must be below safety.max_speed_mps = {sc.safety.max_speed_mps} "
@@ -104,6 +130,12 @@ def rules(sc: Scenario, raw: dict[str, Any]) -> None:
     if sc.wind.kind == "gusts" and sc.wind.duration_s > sc.wind.period_s:
         raise SchemaError("wind.duration_s", sc.wind.duration_s,
                           f"must not exceed wind.period_s = {sc.wind.period_s}")
+    if sc.wind.kind == "gusts" and sc.wind.period_s < ph.control_timestep_s:
+        raise SchemaError("wind.period_s", sc.wind.period_s, "must be at least "
+                          f"physics.control_timestep_s = {ph.control_timestep_s:g} s")
+    if sc.wind.kind == "gusts" and sc.wind.duration_s < ph.timestep_s:
+        raise SchemaError("wind.duration_s", sc.wind.duration_s,
+                          f"must be at least physics.timestep_s = {ph.timestep_s:g} s")
     if sc.wind.kind != "none" and sc.wind.speed_mps == 0:
         raise SchemaError("wind.speed_mps", sc.wind.speed_mps,
                           f"must be > 0 for wind.kind = {sc.wind.kind!r}")
@@ -113,6 +145,79 @@ def rules(sc: Scenario, raw: dict[str, Any]) -> None:
         if abs(steps - round(steps)) > 1e-6 or round(steps) < (name == "gnss_rate_hz"):
             raise SchemaError(f"sensors.{name}", getattr(se, name), "must give a whole number "
                               f"of control periods (physics.control_timestep_s = {dt:g} s)")
+
+
+def file_rules(sc: Scenario, raw: dict[str, Any]) -> None:
+    """The rules a scenario file must pass on top of :func:`rules` (checked by
+    :func:`mjquad.io.scenario.load`, not by ``from_dict``: a program or a sweep may write
+    documents that fly the runtime fallbacks, a shape the team cannot hold or a wind key
+    another kind reads, on purpose).
+
+    Raises:
+        SchemaError: naming the first key that breaks a rule.
+    """
+    _reconfigure_rule(sc)
+    _wind_keys_rule(sc, raw)
+
+
+def _wind_keys_rule(sc: Scenario, raw: dict[str, Any]) -> None:
+    """A ``[wind]`` key set away from its default must be one that ``wind.kind`` reads (a
+    ``speed_mps`` under the default kind ``none`` would otherwise fly in still air)."""
+    import dataclasses
+
+    used = WIND_KEYS.get(sc.wind.kind)
+    if used is None:
+        return
+    written = raw.get("wind", {})
+    for f in dataclasses.fields(sc.wind):
+        if f.name == "kind" or f.name in used or f.name not in written:
+            continue
+        if getattr(sc.wind, f.name) != f.default:
+            kinds = [k for k, names in WIND_KEYS.items() if f.name in names]
+            raise SchemaError(f"wind.{f.name}", written[f.name],
+                              f"is not used by wind.kind = {sc.wind.kind!r} (only by "
+                              f"{' / '.join(map(repr, kinds))}); remove it or set wind.kind")
+
+
+def _reconfigure_rule(sc: Scenario) -> None:
+    """Each ``[[reconfigure]]`` shape can hold the team at that time: ``team.size`` less at
+    most the drones whose failures come before it (the leader flies a fallback shape when
+    members are lost, but a shape no count can fill is a mistake in the file)."""
+    from mjquad.team import formation as fm
+
+    for k, r in enumerate(sc.reconfigure):
+        lost = len({f.drone for f in sc.failures if f.at_s <= r.at_s})
+        sizes = range(max(1, sc.team.size - lost), sc.team.size + 1)
+        if not any(fm.admits(r.formation, n) for n in sizes):
+            counts = f"{sizes[0]}" if len(sizes) == 1 else f"{sizes[0]} to {sizes[-1]}"
+            raise SchemaError(f"reconfigure[{k}].formation", r.formation,
+                              f"cannot hold the team's {counts} drones at at_s = {r.at_s:g} "
+                              f"(team.size = {sc.team.size})")
+
+
+def _mission_end_rule(sc: Scenario) -> None:
+    """The mission's last waypoint is not within an obstacle's clearance at the flight
+    altitude (the leader could never reach it: the run would end ``blocked``)."""
+    if not sc.obstacles or not sc.mission.waypoints_m:
+        return
+    x, y = sc.mission.waypoints_m[-1]
+    z = sc.mission.altitude_m
+    margin = sc.safety.clearance_m + hull_radius_m()
+    for k, ob in enumerate(sc.obstacles):
+        cx, cy, cz = ob.center_m
+        if ob.shape == "box":
+            dx, dy, dz = (max(abs(a - c) - 0.5 * s, 0.0)
+                          for a, c, s in zip((x, y, z), ob.center_m, ob.size_m, strict=True))
+            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        else:
+            radius, height = ob.size_m
+            dist = math.hypot(max(math.hypot(x - cx, y - cy) - radius, 0.0),
+                              max(abs(z - cz) - 0.5 * height, 0.0))
+        if dist <= margin:
+            raise SchemaError(f"mission.waypoints_m[{len(sc.mission.waypoints_m) - 1}]",
+                              [x, y], f"the mission's end is {dist:.2f} m from obstacles[{k}] "
+                              f"at mission.altitude_m = {z:g}, within safety.clearance_m + "
+                              f"the hull radius = {margin:.2f} m: the leader cannot reach it")
 
 
 def _spacing_rule(sc: Scenario) -> None:

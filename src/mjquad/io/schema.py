@@ -51,8 +51,18 @@ def show(value: Any) -> str:
 
 # ---------------------------------------------------------------------------------- checks
 
+#: Largest magnitude a scenario number may have (positions, speeds, sizes, noise...): far
+#: beyond any experiment, and small enough that squares and products stay finite.
+MAX_MAGNITUDE = 1e9
+TOO_BIG = f"must be a number of magnitude <= {MAX_MAGNITUDE:g}"
+
+
 def _num(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _big(v: Any) -> bool:
+    return _num(v) and abs(v) > MAX_MAGNITUDE
 
 
 def _int(v: Any) -> bool:
@@ -60,18 +70,18 @@ def _int(v: Any) -> bool:
 
 
 def positive(v: Any) -> str | None:
-    """A finite number > 0."""
-    return None if _num(v) and v > 0 else "must be a number > 0"
+    """A finite number > 0 (at most :data:`MAX_MAGNITUDE`)."""
+    return TOO_BIG if _big(v) else None if _num(v) and v > 0 else "must be a number > 0"
 
 
 def non_negative(v: Any) -> str | None:
-    """A finite number >= 0."""
-    return None if _num(v) and v >= 0 else "must be a number >= 0"
+    """A finite number >= 0 (at most :data:`MAX_MAGNITUDE`)."""
+    return TOO_BIG if _big(v) else None if _num(v) and v >= 0 else "must be a number >= 0"
 
 
 def number(v: Any) -> str | None:
-    """Any finite number."""
-    return None if _num(v) else "must be a finite number"
+    """Any finite number of magnitude at most :data:`MAX_MAGNITUDE`."""
+    return TOO_BIG if _big(v) else None if _num(v) else "must be a finite number"
 
 
 def real(v: Any) -> str | None:
@@ -125,7 +135,10 @@ def vector(n: int | tuple[int, ...], elem: Check = number) -> Check:
 
     def check(v: Any) -> str | None:
         if not isinstance(v, list) or len(v) not in sizes or any(elem(x) for x in v):
-            return f"must be a list of {' or '.join(map(str, sizes))} numbers"
+            big = next((k for k, x in enumerate(v) if _big(x)), None) \
+                if isinstance(v, list) else None
+            return f"must be a list of {' or '.join(map(str, sizes))} numbers" + (
+                "" if big is None else f" (item {big} {TOO_BIG})")
         return None
     return check
 

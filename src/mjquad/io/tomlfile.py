@@ -15,11 +15,16 @@ def read(path: Path, error: type[ValueError], what: str = "file") -> dict[str, A
         error: Exception type to raise (a ValueError subclass).
         what: Noun for a missing file ("gain file", ...).
     """
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+    try:  # utf-8-sig: a byte-order mark some editors write is not TOML, and is dropped
+        return tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except FileNotFoundError:
         raise error(f"{path}: no such {what}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise error(f"{path}: cannot read: {e}") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a folder, expected a {what}") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: cannot read: not UTF-8 text (byte {e.object[e.start]:#04x} at "
+                    f"offset {e.start})") from None
+    except OSError as e:
+        raise error(f"{path}: cannot read: {e.strerror or e}") from None
     except tomllib.TOMLDecodeError as e:
         raise error(f"{path}: invalid TOML: {e}") from None
