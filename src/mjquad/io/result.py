@@ -225,7 +225,9 @@ def load(path: str | Path) -> Result:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except (OSError, ValueError) as e:
-        raise ValueError(f"{path}: not a saved mjquad result ({e})") from None
+        why = ("not a .npz archive" if "pickle" in str(e) or "zip" in str(e).lower()
+               else str(e))
+        raise ValueError(f"{path}: not a saved mjquad result ({why})") from None
     if "document" not in arrays:
         raise ValueError(f"{path}: not a saved mjquad result (no document)")
     doc = json.loads(str(arrays["document"]))

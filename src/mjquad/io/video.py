@@ -347,6 +347,8 @@ def render_file(run: str | Path, out: str | Path, **kw) -> str:
     from mjquad.io import result as result_io
 
     run = Path(run)
+    if run.is_dir():
+        raise ValueError(f"{run}: is a folder, expected a saved run (runs/<name>.npz)")
     if not run.is_file():
         raise ValueError(f"{run}: no such saved run (`mjquad simulate` writes one, "
                          f"runs/<name>.npz, or --result PATH)")

@@ -161,6 +161,10 @@ def _split_top(text: str) -> list[str]:
     return [p for p in [*parts, cur] if p.strip()]
 
 
+#: Most seeds one sweep may select (a million runs).
+MAX_SEEDS = 1_000_000
+
+
 def parse_seeds(text: str) -> tuple[int, ...]:
     """``0:20`` (20 seeds, 0 to 19, like a Python range), ``7``, or a comma list of both
     (``0:5,10``).
@@ -172,7 +176,12 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     try:
         for part in text.split(","):
             a, sep, b = part.strip().partition(":")
-            seeds += list(range(int(a), int(b))) if sep else [int(a)]
+            lo, hi = (int(a), int(b)) if sep else (int(a), int(a) + 1)
+            if hi - lo > MAX_SEEDS - len(seeds):
+                raise OverflowError
+            seeds += range(lo, hi)
+    except OverflowError:
+        raise ValueError(f"--seeds = {text}: selects more than {MAX_SEEDS} seeds") from None
     except ValueError:
         raise ValueError(f"--seeds = {text}: expected START:STOP (STOP excluded), an integer, "
                          "or a comma list of these") from None
@@ -180,6 +189,9 @@ def parse_seeds(text: str) -> tuple[int, ...]:
         raise ValueError(f"--seeds = {text}: selects no seed (STOP must exceed START)")
     if min(seeds) < 0:
         raise ValueError(f"--seeds = {text}: seeds must be integers >= 0")
+    if max(seeds) > scenario_mod.MAX_SEED:
+        raise ValueError(f"--seeds = {text}: seeds must be <= {scenario_mod.MAX_SEED} "
+                         "(2**32 - 1)")
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"--seeds = {text}: a seed is given twice")
     return tuple(seeds)
@@ -198,6 +210,8 @@ def grid_jobs(scenario: str, controllers: Sequence[str], seeds: Sequence[int], *
     dup = sorted({k for k in keys if keys.count(k) > 1})
     if dup:
         raise ValueError(f"--set/--grid {dup[0]}: the key is given twice")
+    if "seed" in keys:
+        raise ValueError("--set/--grid seed: the seeds come from --seeds (--seeds 5 for one)")
     combos = list(itertools.product(*[[(k, v) for v in vs] for k, vs in grid]))
     return [Job(scenario=str(scenario), controller=c, seed=int(s),
                 overrides=tuple(sets) + tuple(combo), gains=gains, record=record)
@@ -260,10 +274,11 @@ def materialise(job: Job, *, gains: bool = True) -> Payload:
     Raises:
         ScenarioError: the scenario, with the overrides, is invalid (one line).
         GainsError: the gain file is unknown or invalid.
-        ValueError: the seed is negative.
+        ValueError: the seed is outside 0 .. 2**32 - 1.
     """
-    if job.seed < 0:
-        raise ValueError(f"seed = {job.seed}: must be an integer >= 0")
+    if not 0 <= job.seed <= scenario_mod.MAX_SEED:
+        raise ValueError(f"seed = {job.seed}: must be an integer in 0 .. "
+                         f"{scenario_mod.MAX_SEED}")
     path = scenario_mod.resolve(job.scenario)
     raw = tomlfile.read(path, ScenarioError)
     document = apply_overrides(raw, job.overrides, str(path))
@@ -277,8 +292,13 @@ def materialise(job: Job, *, gains: bool = True) -> Payload:
         raise ScenarioError(f"{e} (scenario overridden with {shown})") from None
     if not gains:
         return Payload(job, document, str(path), path.stem, "", "")
-    gains_path = gains_mod.resolve(job.controller, job.gains or sc.controller.gains)
-    gains_mod.load(job.controller, gains_path)  # validated here; the text is shipped
+    where = (f"--gains = {job.gains!r}" if job.gains else
+             f"{path}: controller.gains = {sc.controller.gains!r}")
+    try:
+        gains_path = gains_mod.resolve(job.controller, job.gains or sc.controller.gains)
+        gains_mod.load(job.controller, gains_path)  # validated here; the text is shipped
+    except gains_mod.GainsError as e:
+        raise gains_mod.GainsError(f"{where}: {e}") from None
     return Payload(job=job, document=document, source=str(path), default_name=path.stem,
                    gains_text=gains_path.read_text(encoding="utf-8"),
                    gains_source=str(gains_path))
