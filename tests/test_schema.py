@@ -317,6 +317,17 @@ def test_bad_gains_are_one_line(changes, message):
     assert str(err.value) == message
 
 
+@pytest.mark.parametrize("controller, key", [("pid", "z_int_limit_m_s"),
+                                             ("pid", "xy_int_limit_m_s"), ("pid", "int_band_m"),
+                                             ("backstepping", "int_limit_rad_s")])
+def test_negative_integral_bounds_are_refused_in_code_too(controller, key):
+    """Gains built in code (not read from a file) are range-checked at construction."""
+    base = gains.load(controller, "default")
+    with pytest.raises(ValueError, match=rf"^{controller} {key} must be >= 0, got -0.5$"):
+        dataclasses.replace(base, **{key: -0.5})
+    assert getattr(dataclasses.replace(base, **{key: 0.0}), key) == 0.0  # 0: integral off
+
+
 def test_gains_missing_keys_and_table():
     with pytest.raises(gains.GainsError) as err:
         gains.from_dict("pid", {"pid": {"K": [1, 2, 3]}}, source="G")

@@ -96,6 +96,9 @@ class BacksteppingGains:
         if not 0 < self.max_tilt_rad < np.pi / 2:
             raise ValueError(f"backstepping max_tilt_rad must be in (0, pi/2), "
                              f"got {self.max_tilt_rad!r}")
+        if not self.int_limit_rad_s >= 0:
+            raise ValueError(f"backstepping int_limit_rad_s must be >= 0, "
+                             f"got {self.int_limit_rad_s!r}")
         wn = self.reference_filter_radps
         if len(wn) != 3 or not all(0 <= x < np.inf for x in wn):
             raise ValueError(f"backstepping reference_filter_radps must be 3 numbers >= 0, "

@@ -89,6 +89,9 @@ class PIDGains:
                 raise ValueError(f"pid {name} must be >= 0, got {getattr(self, name)!r}")
         if not 0 < self.max_tilt_rad < np.pi / 2:
             raise ValueError(f"pid max_tilt_rad must be in (0, pi/2), got {self.max_tilt_rad!r}")
+        for name in ("z_int_limit_m_s", "xy_int_limit_m_s", "int_band_m"):
+            if not getattr(self, name) >= 0:  # (0 turns the integral off)
+                raise ValueError(f"pid {name} must be >= 0, got {getattr(self, name)!r}")
 
 
 class PIDController(CompiledLaw, Controller):
