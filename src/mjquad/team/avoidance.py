@@ -96,6 +96,7 @@ class Guide:
         self._clustered_from = -1
         self._cluster_cache: list[np.ndarray] = []
         self._legs: list | None = None
+        self._waiting: tuple[float, np.ndarray] | None = None  # (s, the point set at s)
 
     # ----------------------------------------------------------------------------- inputs
 
@@ -166,7 +167,10 @@ class Guide:
             self._v = np.zeros(3)  # as advance: hold where the mission ended
             return True
         if self.mode == "path" and t < self.mission.depart_s:
-            self._set_path_point()
+            w = self._waiting  # the point at s does not move while s does not
+            if w is None or w[0] != self.s or w[1] is not self._p:
+                self._set_path_point()
+                self._waiting = (self.s, self._p)
             self._v = np.zeros(3)  # as advance: waiting for the departure time
             return True
         if self.mode != "path" or self.cells or self._clustered_from != 0:
