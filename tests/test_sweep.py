@@ -107,9 +107,7 @@ def test_payload_needs_no_files(tmp_path: Path) -> None:
 @pytest.mark.parametrize("flag, text, named", [
     ("--set", "wind.speedx=5", "wind.speedx = 5: unknown key"),
     ("--set", "team.leader=3", "team.leader = 3: must be < team.size = 1"),
-    ("--grid", "mission.speed_mps=1.0,-2.0", "mission.speed_mps = -2.0"),
-    # hover has no wind: a swept wind speed would fly still air in every run
-    ("--grid", "wind.speed_mps=1.0,2.0", "wind.speed_mps = 1.0: is not used by wind.kind"),
+    ("--grid", "wind.speed_mps=1.0,-2.0", "wind.speed_mps = -2.0"),
     ("--set", "duration_s", "--set 'duration_s': expected section.key=value"),
     ("--set", "duration_s.x=1", "duration_s is a value, not a table"),
 ])

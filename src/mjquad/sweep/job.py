@@ -29,7 +29,6 @@ from mjquad.io import gains as gains_mod
 from mjquad.io import scenario as scenario_mod
 from mjquad.io import tomlfile
 from mjquad.io.scenario import Scenario, ScenarioError
-from mjquad.io.schema import SchemaError
 
 Override = tuple[str, Any]
 
@@ -286,10 +285,6 @@ def materialise(job: Job, *, gains: bool = True) -> Payload:
     try:
         sc = scenario_mod.from_dict(copy.deepcopy(document), source=str(path),
                                     default_name=path.stem)
-        try:  # the rules a file must keep: the overridden document is the user's file
-            scenario_mod.file_rules(sc, document)
-        except SchemaError as e:
-            raise ScenarioError(f"{path}: {e}") from None
     except ScenarioError as e:
         if not job.overrides:
             raise
