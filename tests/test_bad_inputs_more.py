@@ -268,3 +268,60 @@ def test_render_names_a_folder_and_a_file_that_is_no_saved_run(tmp_path, capsys)
     junk.write_text("not an archive")
     rc, err = _main(["render", junk, "--out", tmp_path / "x.mp4"], capsys)
     assert f"{junk}: not a saved mjquad result (not a .npz archive)" in _one_line_error(rc, err)
+
+
+# ------------------------------------------------------------------------- review findings
+
+def test_command_line_gains_override_a_missing_scenario_gain_file(tmp_path, capsys):
+    sc = tmp_path / "g1.toml"
+    sc.write_text('duration_s = 0.2\n[controller]\ngains = "mine.toml"\n')
+    rc, err = _main(_simulate(sc, tmp_path), capsys)
+    assert "controller.gains = 'mine.toml': no such gain file" in _one_line_error(rc, err)
+    rc, err = _main(_simulate(sc, tmp_path, "--gains", "default"), capsys)
+    assert rc == 0, err
+
+
+def test_mission_end_above_a_low_obstacle_is_allowed(tmp_path):
+    """Only obstacles that span the flight altitude can block the leader's end point."""
+    base = ("[mission]\naltitude_m = 5\nwaypoints_m = [[80, 0]]\n[[obstacles]]\n"
+            'shape = "box"\nsize_m = [4, 4, 2]\ncenter_m = [80, 0, {z}]\n')
+    low = tmp_path / "low.toml"
+    low.write_text(base.format(z=1))  # top at 2 m, flown over at 5 m
+    assert scenario.load(low).obstacles[0].center_m[2] == 1
+    tall = tmp_path / "tall.toml"
+    tall.write_text(base.format(z=1).replace("[4, 4, 2]", "[4, 4, 12]").replace(
+        "[80, 0, 1]", "[80, 0, 6]"))
+    with pytest.raises(scenario.ScenarioError, match=r"mission.waypoints_m\[0\] = \[80.0, 0.0\]"
+                       r": the mission's end is 0.00 m from obstacles\[0\]"):
+        scenario.load(tall)
+
+
+def test_names_too_long_for_the_file_system_are_one_line_errors(tmp_path, capsys):
+    long_gains = tmp_path / "a.toml"
+    long_gains.write_text('duration_s = 0.2\n[controller]\ngains = "' + "a" * 300 + '.toml"\n')
+    assert "no such gain file" in _one_line_error(*_main(_simulate(long_gains, tmp_path),
+                                                         capsys))
+    rc, err = _main(_simulate("b" * 300 + ".toml", tmp_path), capsys)
+    assert "b" * 50 in _one_line_error(rc, err)
+    named = tmp_path / "n.toml"
+    named.write_text('name = "' + "c" * 260 + '"\n')
+    assert "name = " in _one_line_error(*_main(_simulate(named, tmp_path), capsys))
+
+
+def test_a_folder_named_like_a_built_in_scenario_does_not_shadow_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "wind").mkdir()
+    assert scenario.resolve("wind") == scenario.scenario_dir() / "wind.toml"
+    (tmp_path / "mine").mkdir()
+    with pytest.raises(scenario.ScenarioError, match=r"^mine: is a folder"):
+        scenario.resolve("mine")
+
+
+def test_a_sweep_may_switch_the_wind_off():
+    """A sweep cannot remove a key: ``wind.kind = "none"`` on the wind scenario (whose file
+    sets a speed) must be accepted, and fly still air."""
+    from mjquad.sweep.job import grid_jobs, materialise
+
+    jobs = grid_jobs("wind", ["pid"], [0], grid=[("wind.kind", ["none", "gusts"])])
+    kinds = [materialise(j).scenario().wind.kind for j in jobs]
+    assert kinds == ["none", "gusts"]

@@ -114,3 +114,16 @@ def test_copies_and_reloads_bind_their_own_data():
         base.step()
     np.testing.assert_array_equal(_state(twin), _state(base))
     assert lean.data.time == pytest.approx(20 * 0.002)  # the original did not move
+
+
+def test_free_releases_the_native_data_as_the_base_class_does():
+    import gc
+    import weakref
+
+    for physics in _pair():
+        ref = weakref.ref(physics.data.ptr)
+        physics.free()
+        gc.collect()
+        assert ref() is None, type(physics).__name__
+        with pytest.raises(AttributeError):
+            physics.step()

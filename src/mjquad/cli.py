@@ -158,7 +158,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
     with StopSignals() as signals:
         _check_seed(args.seed)
-        sc = scenario.load(args.scenario)
+        sc = scenario.load(args.scenario, check_gains=args.gains is None)
         controller = args.controller or sc.controller.type
         seed = sc.seed if args.seed is None else args.seed
         stem = f"{sc.name}_{controller}_seed{seed}"

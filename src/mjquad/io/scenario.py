@@ -94,6 +94,8 @@ def _file_name(v: Any) -> str | None:
         return text(v)
     if not v.strip() or v.strip(".") == "":
         return "must be a non-empty name"
+    if len(v) > 100:
+        return "must be at most 100 characters (it names the output files)"
     bad = sorted({c for c in v if c in "/\\" or not c.isprintable()})
     return f"must be usable as a file name (no {' '.join(map(repr, bad))})" if bad else None
 
@@ -326,24 +328,34 @@ class Scenario:
 
 # ---------------------------------------------------------------------------------- loading
 
+def _holds(test: Callable[[], bool]) -> bool:
+    """``test()``, False where the OS cannot even look (a name too long for it)."""
+    try:
+        return test()
+    except OSError:
+        return False
+
+
 def resolve(name_or_path: str | Path) -> Path:
-    """A built-in scenario name (``obstacle``) or a path to a TOML file."""
+    """A path to a TOML file, or a built-in scenario name (``obstacle``)."""
+    text = str(name_or_path).strip()
     p = Path(name_or_path)
-    if str(name_or_path).strip() and p.is_dir():
+    if text and (_holds(p.is_file) or (p.suffix == ".toml" and not _holds(p.is_dir))):
+        return p  # (a .toml path that does not exist: reading it names the file)
+    candidate = scenario_dir() / f"{name_or_path}.toml"
+    if text and _holds(candidate.is_file):
+        return candidate
+    if text and _holds(p.is_dir):
         raise ScenarioError(f"{p}: is a folder, expected a scenario TOML file or a built-in "
                             "name")
-    if str(name_or_path).strip() and (p.suffix == ".toml" or p.exists()):
-        return p
-    candidate = scenario_dir() / f"{name_or_path}.toml"
-    if str(name_or_path).strip() and candidate.exists():
-        return candidate
     known = ", ".join(sorted(x.stem for x in scenario_dir().glob("*.toml")))
     raise ScenarioError(f"unknown scenario {str(name_or_path)!r} (built-in: {known})")
 
 
-def load(name_or_path: str | Path) -> Scenario:
-    """Reads and validates a scenario file (:func:`from_dict`, then the file-only rules and
-    the gain reference); raises :class:`ScenarioError` with a one-line message."""
+def load(name_or_path: str | Path, *, check_gains: bool = True) -> Scenario:
+    """Reads and validates a scenario file (:func:`from_dict`, then the file-only rules and,
+    unless ``check_gains`` is False (a command line that overrides them), the gain
+    reference); raises :class:`ScenarioError` with a one-line message."""
     path = resolve(name_or_path)
     raw = tomlfile.read(path, ScenarioError)
     sc = from_dict(raw, source=str(path), default_name=path.stem)
@@ -351,7 +363,8 @@ def load(name_or_path: str | Path) -> Scenario:
         file_rules(sc, raw)
     except SchemaError as e:
         raise ScenarioError(f"{path}: {e}") from None
-    check_gains_reference(sc)
+    if check_gains:
+        check_gains_reference(sc)
     return sc
 
 
@@ -389,11 +402,11 @@ def _gains_beside(sc: Scenario) -> Scenario:
     the scenario file's folder, as that file's absolute path (a scenario and its gain file
     move together)."""
     p = Path(sc.controller.gains)
-    if (p.suffix != ".toml" and len(p.parts) < 2) or p.is_absolute() or p.exists() \
+    if (p.suffix != ".toml" and len(p.parts) < 2) or p.is_absolute() or _holds(p.exists) \
             or sc.source == "<memory>":
         return sc  # a preset name, or a path found as given
     beside = Path(sc.source).parent / p
-    if not beside.is_file():
+    if not _holds(beside.is_file):
         return sc
     return dataclasses.replace(
         sc, controller=dataclasses.replace(sc.controller, gains=str(beside.resolve())))
@@ -413,8 +426,9 @@ def check_gains_reference(sc: Scenario) -> None:
     except gains_mod.GainsError as e:
         raise ScenarioError(f"{sc.source}: {SchemaError('controller.gains', ref, str(e))}") \
             from None
-    if not path.is_file():
-        why = "is a folder, expected a gain file" if path.is_dir() else "no such gain file" + (
-            "" if Path(ref).is_absolute() else
-            " (looked in the working directory and in the scenario's folder)")
+    if not _holds(path.is_file):
+        where = ("" if Path(ref).is_absolute() else
+                 " (looked in the working directory and in the scenario's folder)")
+        why = ("is a folder, expected a gain file" if _holds(path.is_dir)
+               else "no such gain file" + where)
         raise ScenarioError(f"{sc.source}: {SchemaError('controller.gains', ref, why)}")

@@ -197,7 +197,9 @@ def _reconfigure_rule(sc: Scenario) -> None:
 
 def _mission_end_rule(sc: Scenario) -> None:
     """The mission's last waypoint is not within an obstacle's clearance at the flight
-    altitude (the leader could never reach it: the run would end ``blocked``)."""
+    altitude (the leader could never reach it: the run would end ``blocked``). Only obstacles
+    that span the flight altitude count, and the distance is horizontal, as the leader's ray
+    fan and its block test see them (one below the flight level is flown over)."""
     if not sc.obstacles or not sc.mission.waypoints_m:
         return
     x, y = sc.mission.waypoints_m[-1]
@@ -205,14 +207,15 @@ def _mission_end_rule(sc: Scenario) -> None:
     margin = sc.safety.clearance_m + hull_radius_m()
     for k, ob in enumerate(sc.obstacles):
         cx, cy, cz = ob.center_m
+        height = ob.size_m[2] if ob.shape == "box" else ob.size_m[1]
+        if not cz - 0.5 * height <= z <= cz + 0.5 * height:
+            continue
         if ob.shape == "box":
-            dx, dy, dz = (max(abs(a - c) - 0.5 * s, 0.0)
-                          for a, c, s in zip((x, y, z), ob.center_m, ob.size_m, strict=True))
-            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+            dx, dy = (max(abs(a - c) - 0.5 * s, 0.0)
+                      for a, c, s in zip((x, y), (cx, cy), ob.size_m[:2], strict=True))
+            dist = math.hypot(dx, dy)
         else:
-            radius, height = ob.size_m
-            dist = math.hypot(max(math.hypot(x - cx, y - cy) - radius, 0.0),
-                              max(abs(z - cz) - 0.5 * height, 0.0))
+            dist = max(math.hypot(x - cx, y - cy) - ob.size_m[0], 0.0)
         if dist <= margin:
             raise SchemaError(f"mission.waypoints_m[{len(sc.mission.waypoints_m) - 1}]",
                               [x, y], f"the mission's end is {dist:.2f} m from obstacles[{k}] "

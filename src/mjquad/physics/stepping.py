@@ -38,6 +38,12 @@ class LeanPhysics(mjcf.Physics):
         self._lean_warnings = data.ptr.warning.number  # a view of the (mjNWARNING,) counters
         self._lean_clean = bytes(self._lean_warnings.nbytes)
 
+    def free(self) -> None:
+        """As ``mjcf.Physics.free``; the raw structs bound here are released too."""
+        for name in ("_lean_m", "_lean_d", "_lean_warnings"):
+            self.__dict__.pop(name, None)
+        super().free()
+
     def step(self, nstep: int = 1) -> None:
         """Advances the physics by ``nstep`` steps, as ``mjcf.Physics.step`` does.
 
