@@ -20,6 +20,7 @@ _FIELDS = ("t_s", "p_W", "q_WB", "v_W", "w_B", "p_ref_W", "yaw_ref_rad", "u", "r
            "drag_W", "p_meas_W", "p_est_W", "v_est_W", "rpy_est_rad")
 #: What the sensors and the state estimator returned (``extras`` keys; the truth by default).
 ESTIMATES = ("p_meas_W", "p_est_W", "v_est_W", "rpy_est_rad")
+_ESTIMATE_KEYS = frozenset(ESTIMATES)
 
 
 def field_layout(n_drones: int) -> dict[str, tuple[tuple[int, ...], type]]:
@@ -124,7 +125,7 @@ class TrajectoryLog:
         b["leader"][k] = int(extras.get("leader", 0))
         for key in ("wind_W", "drag_W"):
             b[key][k] = extras.get(key, 0.0)
-        if all(key in extras for key in ESTIMATES):
+        if extras.keys() >= _ESTIMATE_KEYS:
             for key in ESTIMATES:
                 b[key][k] = extras[key]
         else:
