@@ -131,10 +131,10 @@ def _gains_with(tmp_path: Path, key: str, value: str) -> Path:
 def test_negative_integral_bounds_are_refused(key, tmp_path, capsys):
     g = _gains_with(tmp_path, key, "-1.0")
     err = _one_line_error(*_main(_simulate("hover", tmp_path, "--gains", g), capsys))
-    assert f"{g}: pid.{key} = -1.0: must be a number >= 0" in err
+    assert f"{g}: pid {key} must be >= 0, got -1.0" in err
     err = _one_line_error(*_main(["tune", "--controller", "pid", "--gains", g, "--quiet",
                                   "--out", tmp_path / "t.toml"], capsys))
-    assert f"pid.{key} = -1.0" in err and not (tmp_path / "t.toml").exists()
+    assert f"pid {key} must be >= 0, got -1.0" in err and not (tmp_path / "t.toml").exists()
 
 
 def test_controller_key_that_is_no_table(tmp_path, capsys):

@@ -135,3 +135,13 @@ def test_all_finite_finds_any_non_finite_element(bad, where):
     assert kernels.all_finite(a, b)
     (a if where == "a" else b)[3] = bad
     assert not kernels.all_finite(a, b)
+
+
+def test_only_fields_that_keep_the_zero_call_count_as_still_air():
+    from mjquad.physics.turbulence import DrydenTurbulence
+    from mjquad.physics.wind import GustWind, StillAir, WindField
+
+    assert StillAir().still and WindField().still
+    assert not ConstantWind(2.0, (1, 0, 0)).still
+    assert not GustWind(2.0, (0, 0, 1), period_s=2.0, duration_s=1.0).still
+    assert DrydenTurbulence.__call__ is not WindField.__call__  # (built from a scenario)

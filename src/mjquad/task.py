@@ -30,7 +30,6 @@ from mjquad.physics.mixer import Mixer
 from mjquad.physics.rotations import quat_to_rotmat
 from mjquad.physics.rotor import RotorBank
 from mjquad.physics.view import TeamView
-from mjquad.physics.wind import WindField
 from mjquad.state import Event, Measurement, TeamState
 from mjquad.team.reference import ReferenceSource
 
@@ -185,8 +184,7 @@ class TeamTask(composer.Task):
         self._drag_comp = next((c for c in parts.aero if isinstance(c, BodyDrag)), None)
         self._drag_out = np.zeros((n, 3))
         self._still_air = np.zeros((n, 3))
-        # A field that keeps WindField's __call__ returns zeros everywhere: pass those.
-        self._air_still = type(parts.wind).__call__ is WindField.__call__
+        self._air_still = parts.wind.still  # zeros everywhere: pass those, do not call it
         self._wrench_B = np.zeros((n, 3, 2))
         self.thrust_n = np.zeros((n, 4))
 

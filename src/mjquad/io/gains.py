@@ -22,13 +22,6 @@ class GainsError(ValueError):
     """A gain file is unreadable or invalid; the message names file, key and value."""
 
 
-#: Bounds and bands, >= 0 (0 turns the integral off; a negative bound would clip every
-#: integral to the wrong side): checked here on the file's values to name the key, and by
-#: the gains dataclasses for gains built in code.
-NON_NEGATIVE = {"pid": ("z_int_limit_m_s", "xy_int_limit_m_s", "int_band_m"),
-                "backstepping": ("int_limit_rad_s",)}
-
-
 def resolve(controller: str, name_or_path: str | Path) -> Path:
     """A preset name (``default`` -> ``gains/pid_default.toml``) or a path."""
     p = Path(name_or_path)
@@ -68,11 +61,6 @@ def from_dict(controller: str, raw: dict[str, Any], *, source: str = "<memory>")
         raise GainsError(f"{source}: {err}")
     if controller not in raw:
         raise GainsError(f"{source}: missing table [{controller}]")
-    for name in NON_NEGATIVE.get(controller, ()):  # (the dataclass checks them too, in its
-        value = raw[controller].get(name, 0.0)     # own words: this names the file's key)
-        if isinstance(value, int | float) and not isinstance(value, bool) and value < 0:
-            err = schema.SchemaError(f"{controller}.{name}", value, "must be a number >= 0")
-            raise GainsError(f"{source}: {err}")
     try:
         return schema.load(CONTROLLERS[controller].gains_type, raw[controller],
                            path=controller)

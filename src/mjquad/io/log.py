@@ -103,10 +103,7 @@ class TrajectoryLog:
                z_meas_m: np.ndarray, extras: dict | None = None) -> None:
         """Adds one sample (arrays are copied). ``extras`` may carry slot_W, leader, wind_W,
         drag_W and the :data:`ESTIMATES` (each defaults to the truth)."""
-        if self._k == self._rows:
-            self._full.append(self._block)
-            self._block, self._k = self._new_block(), 0
-        b, k = self._block, self._k
+        b, k = self._next_row()
         b["t_s"][k] = t_s
         b["p_W"][k] = state.p_W
         b["q_WB"][k] = state.q_WB
@@ -133,11 +130,22 @@ class TrajectoryLog:
                 b[key][k] = value
         self._k = k + 1
 
+    def _next_row(self) -> tuple[dict[str, np.ndarray], int]:
+        """The block and row the next sample goes to (a full block is kept, a new one made);
+        the caller writes the row, then advances ``_k``."""
+        if self._k == self._rows:
+            self._full.append(self._block)
+            self._block, self._k = self._new_block(), 0
+        return self._block, self._k
+
+    def _stacked(self) -> dict[str, np.ndarray]:
+        """Every field's samples so far, joined over the blocks."""
+        blocks = [*self._full, {key: a[:self._k] for key, a in self._block.items()}]
+        return {key: np.concatenate([b[key] for b in blocks]) for key in self._layout}
+
     def freeze(self) -> Trajectory:
         """The samples as a :class:`Trajectory` of stacked arrays."""
-        blocks = [*self._full, {key: a[:self._k] for key, a in self._block.items()}]
-        return Trajectory(**{key: np.concatenate([b[key] for b in blocks])
-                             for key in self._layout})
+        return Trajectory(**self._stacked())
 
 
 class FieldLog(TrajectoryLog):
@@ -165,18 +173,13 @@ class FieldLog(TrajectoryLog):
                rotors: RotorBank, thrust_n: np.ndarray, active: np.ndarray,
                z_meas_m: np.ndarray, extras: dict | None = None) -> None:
         """As :meth:`TrajectoryLog.append`, the kept fields only."""
-        if self._k == self._rows:
-            self._full.append(self._block)
-            self._block, self._k = self._new_block(), 0
+        b, k = self._next_row()
         values = sample_values(t_s, state, ref, u, rotors, thrust_n, active, z_meas_m, extras,
                                self.n)
-        b, k = self._block, self._k
         for key in self.fields:
             b[key][k] = values[key]
         self._k = k + 1
 
     def freeze(self) -> SimpleNamespace:  # type: ignore[override]
         """The kept fields, stacked, as attributes named as the Trajectory's: (T, ...) each."""
-        blocks = [*self._full, {key: a[:self._k] for key, a in self._block.items()}]
-        return SimpleNamespace(**{key: np.concatenate([b[key] for b in blocks])
-                                  for key in self.fields})
+        return SimpleNamespace(**self._stacked())

@@ -29,6 +29,12 @@ class WindField:
         """Wind velocity at positions ``p_W`` (N, 3) m, (N, 3) m/s."""
         return np.zeros(np.shape(p_W))
 
+    @property
+    def still(self) -> bool:
+        """The air is still everywhere, always: the field keeps this class's own (zero)
+        :meth:`__call__`, so a caller may pass zeros instead of calling it."""
+        return type(self).__call__ is WindField.__call__
+
     def gust_windows(self, t_end_s: float) -> list[tuple[float, float, float]]:
         """(start_s, end_s, sign) of each discrete gust starting before ``t_end_s``."""
         return []
