@@ -8,8 +8,9 @@ mutation; no flights). ``--workers 2`` flies the chunks of each generation in tw
 (the bare rate is then that of one chunk's world, times the number of chunks). The
 ``mission`` loop (take-offs from the floor and legs, 10 s, plus the gust and heading tests)
 flies three worlds per chunk; the bare rate is that of its first (the take-off world).
-Usage: ``python benchmarks/bench_tuning.py [--controller pid] [--generations 3] [--workers 2]
-[--loops mission all]``.
+``--reference`` flies TeamTask's hooks instead of the fused compiled step
+(:mod:`mjquad.tuning.fused`). Usage: ``python benchmarks/bench_tuning.py [--controller pid]
+[--generations 3] [--workers 2] [--loops mission all] [--reference]``.
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--loops", nargs="+", default=["altitude", "attitude", "all", "mission"],
                     choices=tuple(tuning.LOOP_TESTS))
+    ap.add_argument("--reference", action="store_true",
+                    help="fly the reference hooks instead of the fused compiled step")
     args = ap.parse_args()
     D, gens = 9, 50
     t0 = time.perf_counter()
@@ -44,7 +47,7 @@ def main() -> None:
           f"(population {args.population}, {D} genes, no flights)")
     for loop in args.loops:
         ev = tuning.Evaluator(args.controller, loop, gains.load(args.controller, "default"),
-                              workers=args.workers)
+                              workers=args.workers, fused=not args.reference)
         bench_ev = tuning.Evaluator(args.controller, loop, ev.base)
         x0 = tuning.encode(ev.base, ev.genes)
         rng = np.random.default_rng(0)

@@ -280,11 +280,7 @@ class TeamTask(composer.Task):
         data = self._data
         state = self.view.state_of(data)
         t = float(data.time)
-        if not kernels.all_finite(data.qpos, data.qvel):
-            self._check_finite(t, state)
-        self._check_contacts(physics, t, state)
-        if self.status == "completed" and parts.reference.status == "blocked":
-            self._end("blocked", parts.reference.message, t, -1)
+        self.check_step(physics, t, state)
         extras = parts.reference.telemetry()
         extras["wind_W"] = self._still_air if self._air_still else parts.wind(t, state.p_W)
         drag = next((c for c in parts.aero if c.last_force_B is not None), None)
@@ -300,6 +296,17 @@ class TeamTask(composer.Task):
                       p_est_W=seen.p_W, v_est_W=seen.v_W, rpy_est_rad=seen.rpy_rad)
         self.log.append(t, state, self._ref, self._u, self.rotors, self.thrust_n, self.active,
                         self._meas.p_W[:, 2], extras)
+
+    def check_step(self, physics, t: float, state: TeamState) -> None:
+        """The checks after a control step: a non-finite state raises
+        :class:`DivergenceError`; contacts end the episode (or cut a crashed drone's motors);
+        a blocked reference source ends it."""
+        data = self._data
+        if not kernels.all_finite(data.qpos, data.qvel):
+            self._check_finite(t, state)
+        self._check_contacts(physics, t, state)
+        if self.status == "completed" and self.parts.reference.status == "blocked":
+            self._end("blocked", self.parts.reference.message, t, -1)
 
     def should_terminate_episode(self, physics) -> bool:
         return self.status != "completed"

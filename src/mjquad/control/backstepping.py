@@ -167,11 +167,7 @@ class BacksteppingController(CompiledLaw, Controller):
                 and meas.rotor_speed_rpm.shape == (meas.p_W.shape[0], 4)):
             return self.compute_reference(meas, ref, dt_s)
         n = meas.p_W.shape[0]
-        if self._table_dt != dt_s:  # the filter's transition over one period, from numpy
-            r = self._table_head.shape[0]
-            phi = [np.broadcast_to(p, (r, 3)) for p in self.filter.transition(dt_s)]
-            self.gain_table = np.ascontiguousarray(np.hstack([self._table_head, *phi]))
-            self._table_dt = dt_s
+        self.table_for(dt_s)
         bufs = self.buffers(n, 8)
         m, mg, mg_min = self.mass_terms
         u = np.empty((n, 4))
@@ -193,6 +189,17 @@ class BacksteppingController(CompiledLaw, Controller):
                                      started, self.gains.variant == "integral", *filter_state,
                                      self.integral, u)
         return u
+
+    def table_for(self, dt_s: float) -> np.ndarray:
+        """The kernels' gain table (:data:`~mjquad.control.kernel.BS_COLUMNS`) for a control
+        period of ``dt_s``: the command filter's transition over it comes from numpy, once per
+        period length."""
+        if self._table_dt != dt_s:
+            r = self._table_head.shape[0]
+            phi = [np.broadcast_to(p, (r, 3)) for p in self.filter.transition(dt_s)]
+            self.gain_table = np.ascontiguousarray(np.hstack([self._table_head, *phi]))
+            self._table_dt = dt_s
+        return self.gain_table
 
     def compute_reference(self, meas: Measurement, ref: Reference, dt_s: float) -> np.ndarray:
         """:meth:`compute` in numpy (the reference implementation of the kernels)."""

@@ -40,11 +40,15 @@ from mjquad.physics.compiled import (
 #: Columns of the PID gain array: kp, kd, ki, integral limit (x, y, z each), integral band,
 #: tilt limit, c_rate, c_coupling, c_angle (roll, pitch, yaw each).
 PID_COLUMNS = 23
+#: The tilt limit's column in the PID gain array.
+PID_TILT_COLUMN = 13
 #: Columns of the backstepping gain array: pos_a, pos_b (x, y, z), tilt limit, att_a, att_b,
 #: kp_int, ki_int, kd_int (roll, pitch, yaw), integral limit, then the command filter's wn,
 #: safe wn (1 where off), off (1.0 for an axis without a filter) and its transition Phi over
 #: one control period, p00, p01, p10, p11 (roll, pitch, yaw each).
 BS_COLUMNS = 44
+#: The tilt limit's column in the backstepping gain array.
+BS_TILT_COLUMN = 6
 
 
 @numba.njit(**JIT_OPTIONS)

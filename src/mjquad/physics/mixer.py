@@ -109,9 +109,7 @@ class Mixer:
                 or (active is not None and getattr(active, "shape", None) != shape[:1])):
             return self._inverse(self.thrust_from_u(u, active))
         rpm = np.empty(shape)
-        inv = self._inverse
-        args = (self.inverse, self.t_min, self.t_max, inv.c, inv.s_grid, inv.w_grid, inv.w_max,
-                rpm, self._counts)
+        args = (*self.kernel_args(), rpm, self._counts)
         use = active is not None
         try:
             compiled_kernels.mix(u, active if use else self._no_active, use, *args)
@@ -123,6 +121,13 @@ class Mixer:
         self.rotor_saturations += self.last_rotor_saturations
         self.saturations += int(sat)
         return rpm
+
+    def kernel_args(self) -> tuple:
+        """The constants :func:`mjquad.physics.compiled.mix` takes after ``use_active``:
+        inverse matrix, thrust range, polynomial and its inverse's table (the compiled tuning
+        step calls the kernel itself)."""
+        inv = self._inverse
+        return (self.inverse, self.t_min, self.t_max, inv.c, inv.s_grid, inv.w_grid, inv.w_max)
 
     @property
     def rotors(self) -> int:

@@ -126,6 +126,10 @@ class CaseReference(ReferenceSource):
         self.legs = legs
 
     def __call__(self, t_s: float, state: TeamState, active: np.ndarray) -> Reference:
+        return self.at(t_s)
+
+    def at(self, t_s: float) -> Reference:
+        """The references at time ``t_s`` (they depend on nothing else)."""
         if not self.legs:
             return self.fixed
         p, v = self.fixed.p_W.copy(), self.fixed.v_W.copy()

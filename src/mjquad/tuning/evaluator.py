@@ -35,7 +35,6 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from mjquad import sim
-from mjquad.control.base import Controller
 from mjquad.factories import aero_parts
 from mjquad.io.log import FieldLog
 from mjquad.io.scenario import Physics
@@ -47,6 +46,7 @@ from mjquad.physics.wind import StillAir
 from mjquad.state import Reference, TeamState
 from mjquad.task import TeamTask
 from mjquad.team.reference import FixedReference
+from mjquad.tuning.case_control import CaseController
 from mjquad.tuning.cases import (
     DEPART_S,
     HOVER_Z_M,
@@ -57,6 +57,7 @@ from mjquad.tuning.cases import (
     CaseReference,
     OneGust,
 )
+from mjquad.tuning.fused import FusedFlight
 from mjquad.tuning.genes import decode, encode, genes_for
 
 OVERSHOOT_WEIGHT = 5.0
@@ -74,52 +75,9 @@ TEST_DURATION_S = 4.0
 #: Candidates per rollout world (see :class:`Evaluator`).
 CHUNK_SIZE = 50
 SPACING_M = 25.0
-#: A drone farther than this from its reference, m, or tilted more, rad, has failed.
-ENVELOPE_M, MAX_TILT_RAD = 15.0, 1.4
 #: What the costs read of a rollout's samples (the rest of the Trajectory is not logged).
 LOGGED = ("t_s", "p_W", "q_WB", "w_B", "p_ref_W", "u")
 TERMS = ("mse", "overshoot", "tracking", "gust", "oscillation", "saturation", "unstable")
-
-
-class _TestController(Controller):
-    """Batched controller for the tests: rows in attitude tests track fixed desired angles with
-    U1 = m g / (c phi c theta); rows that left their envelope get U = 0 (motors off)."""
-
-    name = "tuning"
-
-    def __init__(self, inner: Controller, attitude_rows: np.ndarray,
-                 rpy_d: np.ndarray) -> None:
-        self.inner = inner
-        self.params = inner.params
-        self.att = attitude_rows
-        self.att_rows = np.flatnonzero(attitude_rows)  # integer rows: cheaper than the mask
-        self.rpy_d = rpy_d
-        self.failed = np.zeros(len(attitude_rows), dtype=bool)
-
-    def reset(self, n: int) -> None:
-        self.inner.reset(n)
-        self.failed[:] = False
-
-    def compute(self, meas, ref, dt_s):
-        u = self.inner.compute(meas, ref, dt_s)
-        rows = self.att_rows
-        if rows.size:
-            p = self.inner.params
-            rpy = meas.rpy_rad[rows]
-            c = np.cos(rpy[:, 0]) * np.cos(rpy[:, 1])
-            u_att = self.inner.attitude(meas, self.rpy_d, dt_s)
-            u[rows, 0] = p.mass_kg * p.gravity_mps2 / np.maximum(c, 0.2)
-            u[rows, 1:] = u_att[rows]
-        d = meas.p_W - ref.p_W
-        far = np.sqrt(np.add.reduce(d * d, axis=1)) > ENVELOPE_M  # np.linalg.norm's sum
-        tilted = np.abs(meas.rpy_rad[:, :2]).max(axis=1) > MAX_TILT_RAD
-        self.failed |= far | tilted
-        if self.failed.any():
-            u[self.failed] = 0.0
-        return u
-
-    def attitude(self, meas, rpy_d: np.ndarray, dt_s: float) -> np.ndarray:
-        return self.inner.attitude(meas, rpy_d, dt_s)
 
 
 class Evaluator:
@@ -139,11 +97,15 @@ class Evaluator:
             this size, whatever the number of workers, so every candidate flies in the same
             world layout and the costs, bit for bit, and so the search, do not depend on
             ``workers``.
+        fused: Fly each control step in one compiled call (:mod:`mjquad.tuning.fused`);
+            False for the reference path, :class:`~mjquad.task.TeamTask`'s hooks (the costs
+            agree to about 1e-12 for stable candidates; the reference path is bit for bit
+            the scenarios' simulation).
     """
 
     def __init__(self, controller: str, loop: str, base, *, physics_timestep_s: float = 0.005,
                  control_timestep_s: float = 0.01, duration_s: float = TEST_DURATION_S,
-                 workers: int = 1, chunk_size: int = CHUNK_SIZE) -> None:
+                 workers: int = 1, chunk_size: int = CHUNK_SIZE, fused: bool = True) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers!r}")
         if chunk_size < 1:
@@ -159,7 +121,8 @@ class Evaluator:
         self.evaluations = 0
         #: Compiled worlds by team size and gust: (physics, task, landed height), built once.
         self.worlds: dict[tuple[int, bool], tuple] = {}
-        self.workers, self.chunk_size = workers, chunk_size
+        self.workers, self.chunk_size, self.fused = workers, chunk_size, fused
+        self._flights: dict[tuple[int, bool], FusedFlight] = {}  # fused drivers, per world
         self._pool: ProcessPoolExecutor | None = None
 
     def costs(self, X: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -183,7 +146,7 @@ class Evaluator:
     def _executor(self) -> ProcessPoolExecutor:
         if self._pool is None:
             args = (self.controller, self.loop, self.base, self.dt, self.cdt, self.duration,
-                    self.chunk_size)
+                    self.chunk_size, self.fused)
             self._pool = ProcessPoolExecutor(
                 self.workers, mp_context=multiprocessing.get_context("spawn"),
                 initializer=_init_worker, initargs=args)
@@ -262,28 +225,33 @@ class Evaluator:
         rows = [gains[k // T] for k in range(n)]
         state = TeamState(start, quat_from_euler_zyx(np.zeros((n, 3))), np.zeros((n, 3)),
                           np.zeros((n, 3)))
-        made = _TestController(sim.make_controller(self.controller, rows, task.params),
-                               np.array([c.attitude_only for c in cases]), rpy_d)
+        made = CaseController(
+            functools.partial(sim.make_controller, self.controller, params=task.params), rows,
+            np.array([c.attitude_only for c in cases]), rpy_d)
         legs = tuple((np.arange(j, n, T), TESTS[name].route(), grid)
                      for j, name in enumerate(names) if TESTS[name].mission)
         yaw_ref = np.where(q == "yaw", step, 0.0)
-        task.set_episode(reference=CaseReference(Reference.hold(target, yaw_ref), legs),
-                         controller=made,
+        reference = CaseReference(Reference.hold(target, yaw_ref), legs)
+        task.set_episode(reference=reference, controller=made,
                          episode=Episode(state, initial_rotor_rpm=0.0 if floor else "hover"))
-        duration = MISSION_DURATION_S if floor else self.duration
-        # composer's own loop (Environment.reset/step) minus observables and recompiling:
-        # the same TeamTask hooks, in the same order, on a world compiled once per size.
+        steps = int(round((MISSION_DURATION_S if floor else self.duration) / self.cdt))
         with physics.reset_context():
             task.initialize_episode(physics, None)
-        action = np.zeros(0)
-        n_sub = int(round(self.cdt / self.dt))
-        for _ in range(int(round(duration / self.cdt))):
-            task.before_step(physics, action, None)
-            for _ in range(n_sub):
-                task.before_substep(physics, action, None)
-                physics.step()
-            task.after_step(physics, None)
-        tr = task.log.freeze()
+        if self.fused:
+            flight = self._flights.setdefault((n, gust), FusedFlight(physics, task))
+            tr = flight.fly(made, reference, steps)
+        else:
+            # composer's own loop (Environment.reset/step) minus observables and recompiling:
+            # the same TeamTask hooks, in the same order, on a world compiled once per size.
+            action = np.zeros(0)
+            n_sub = int(round(self.cdt / self.dt))
+            for _ in range(steps):
+                task.before_step(physics, action, None)
+                for _ in range(n_sub):
+                    task.before_substep(physics, action, None)
+                    physics.step()
+                task.after_step(physics, None)
+            tr = task.log.freeze()
         y = _quantity(tr, q)
         origin = np.where(q == "z", start[:, 2], np.where(q == "x", start[:, 0], 0.0))
         failed = made.failed.copy()
@@ -365,12 +333,12 @@ _WORKER: Evaluator | None = None
 
 
 def _init_worker(controller: str, loop: str, base, dt: float, cdt: float,
-                 duration: float, chunk_size: int) -> None:
+                 duration: float, chunk_size: int, fused: bool) -> None:
     """Worker process set-up: its own evaluator (and worlds); Ctrl-C is the parent's to handle."""
     global _WORKER
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER = Evaluator(controller, loop, base, physics_timestep_s=dt, control_timestep_s=cdt,
-                        duration_s=duration, chunk_size=chunk_size)
+                        duration_s=duration, chunk_size=chunk_size, fused=fused)
 
 
 def _worker_terms(X: np.ndarray) -> dict[str, np.ndarray]:
@@ -379,7 +347,13 @@ def _worker_terms(X: np.ndarray) -> dict[str, np.ndarray]:
 
 def _quantity(tr, quantity: np.ndarray) -> np.ndarray:
     """The stepped variable of each drone over time, (T, n)."""
-    rpy = euler_zyx(tr.q_WB.reshape(-1, 4)).reshape(tr.q_WB.shape[0], -1, 3)
-    cols = {"z": tr.p_W[:, :, 2], "x": tr.p_W[:, :, 0], "roll": rpy[:, :, 0],
-            "yaw": rpy[:, :, 2]}
-    return np.column_stack([cols[q][:, k] for k, q in enumerate(quantity)])
+    y = np.empty(tr.p_W.shape[:2])
+    for q, col in (("z", 2), ("x", 0)):
+        rows = quantity == q
+        y[:, rows] = tr.p_W[:, rows, col]
+    turned = np.flatnonzero((quantity == "roll") | (quantity == "yaw"))
+    if turned.size:  # Euler angles of the attitude rows only
+        q_WB = tr.q_WB[:, turned]
+        rpy = euler_zyx(q_WB.reshape(-1, 4)).reshape(q_WB.shape[0], -1, 3)
+        y[:, turned] = np.where(quantity[turned] == "roll", rpy[:, :, 0], rpy[:, :, 2])
+    return y
