@@ -145,3 +145,23 @@ def test_only_fields_that_keep_the_zero_call_count_as_still_air():
     assert not ConstantWind(2.0, (1, 0, 0)).still
     assert not GustWind(2.0, (0, 0, 1), period_s=2.0, duration_s=1.0).still
     assert DrydenTurbulence.__call__ is not WindField.__call__  # (built from a scenario)
+
+
+def test_only_resting_passes_exactly_the_contacts_the_end_of_step_check_ignores():
+    """kernels.only_resting lets the contact check return early only when every contact is
+    a motors-off drone on the floor, a drone's geoms with each other, or no drone at all."""
+    floor, post = 0, 9  # geom ids: the floor, an obstacle
+    geom_drone = np.array([-1, 0, 0, 1, 1, 2, -1, -1, -1, -1])  # geoms 1-2: drone 0, ...
+    active = np.array([False, True, False])
+
+    def resting(*pairs):
+        g = np.array(pairs, np.int32).reshape(-1, 2)
+        return kernels.only_resting(g[:, 0], g[:, 1], geom_drone, active, floor)
+
+    assert resting()  # no contact
+    assert resting((1, floor), (floor, 2), (5, floor))  # drones 0 and 2, motors off, on floor
+    assert resting((1, 2))  # one drone's own geoms
+    assert resting((post, floor))  # no drone in it
+    assert not resting((1, floor), (3, floor))  # drone 1 is still flying
+    assert not resting((1, 5))  # two drones touch
+    assert not resting((post, 5))  # a drone hit an obstacle

@@ -388,8 +388,10 @@ class TeamTask(composer.Task):
         ncon = physics.data.ncon
         if ncon == 0:
             return
-        con = physics.data.contact
-        g1, g2 = con.geom1[:ncon], con.geom2[:ncon]
+        con = self._data.contact  # the raw MjData's: ncon rows
+        g1, g2 = con.geom1, con.geom2
+        if kernels.only_resting(g1, g2, self._geom_drone, self.active, self._floor_id):
+            return  # the common case once a drone lies on the floor with its motors cut
         d1, d2 = self._geom_drone[g1], self._geom_drone[g2]
         pair = (d1 >= 0) & (d2 >= 0) & (d1 != d2)
         if pair.any():

@@ -337,11 +337,29 @@ def all_finite(a, b):
     return True
 
 
+@numba.njit(cache=True, nogil=True, fastmath=False)
+def only_resting(geom1, geom2, geom_drone, active, floor_id):
+    """Whether every contact (geoms ``geom1[k]``, ``geom2[k]``) is one the end-of-step check
+    lets pass: a drone whose motors are off on the floor, a drone's geoms with each other, or
+    no drone at all (``geom_drone`` maps a geom to its drone, -1 for none)."""
+    for k in range(geom1.shape[0]):
+        d1, d2 = geom_drone[geom1[k]], geom_drone[geom2[k]]
+        if d1 >= 0 and d2 >= 0:
+            if d1 != d2:
+                return False
+        elif d1 >= 0 or d2 >= 0:
+            drone, other = (d1, geom2[k]) if d1 >= 0 else (d2, geom1[k])
+            if other != floor_id or active[drone]:
+                return False
+    return True
+
+
 def warm_up() -> float:
     """Compiles the kernels, or loads them from numba's cache, with one-drone calls on dummy
     arrays; returns the seconds it took (0 when already loaded in this process). The builder
     calls it, so that the stepping loop never pays the compile."""
-    if substep.signatures and body_to_world.signatures and all_finite.signatures:
+    if (substep.signatures and body_to_world.signatures and all_finite.signatures
+            and only_resting.signatures):
         return 0.0
     import time
 
@@ -349,6 +367,9 @@ def warm_up() -> float:
     z = np.zeros
     body_to_world(z((2, 9)), np.ones(1, np.int64), z((1, 3)), z((1, 3)))
     all_finite(z(7), z(6))
+    pairs = z((2, 2), np.int32)  # MuJoCo's contact fields: strided int32 views (one row: C)
+    for rows in (pairs[:, 0], pairs[:1, 0]):
+        only_resting(rows, rows, z(1, np.int64), z(1, bool), 0)
     substep(z((1, 9)), z(6), z((4, 3)), z(8), z((1, 6)), z(1, np.int64),
             np.arange(6, dtype=np.int64)[None], np.arange(4, dtype=np.int64)[None],
             np.arange(4, dtype=np.int64)[None], np.arange(4, 8, dtype=np.int64)[None],
