@@ -122,6 +122,12 @@ def test_probe_matches_the_plain_world(three_with_obstacles):
     # os4.xml's collision cylinder: half-height 0.059 m at z = 0.009 m, so the vehicle stands
     # with its origin 0.05 m above the floor.
     assert probe.landed_height_m == pytest.approx(0.05)
+    # Tilted by theta, the cylinder (radius r, half-height h) reaches r cos(theta) +
+    # h sin(theta) sideways, at most sqrt(r^2 + h^2): the hull the guidance keeps apart.
+    r, h = physics.bind(arena.drones[0].mjcf_model.find("geom", "hull_collision")).size[:2]
+    tilt = np.linspace(0.0, np.pi / 2, 91)
+    assert probe.hull_radius_m == pytest.approx(np.hypot(r, h), abs=1e-12)
+    assert np.all(r * np.cos(tilt) + h * np.sin(tilt) <= probe.hull_radius_m + 1e-12)
 
 
 def test_builds_are_independent(three_with_obstacles):

@@ -100,19 +100,18 @@ def landed_height_m(model: mujoco.MjModel, body_id: int) -> float:
 
 
 def hull_radius_m(model: mujoco.MjModel, body_id: int) -> float:
-    """Horizontal radius of the vehicle's collision geoms about its CoM, m."""
+    """Horizontal reach of the vehicle's collision geoms about its CoM, m, at any attitude:
+    each geom's offset plus its bounding sphere. A drone tilts in flight, and a cylinder of
+    radius r and half-height h tilted by theta reaches r cos(theta) + h sin(theta) <=
+    sqrt(r^2 + h^2) sideways, so the upright radius alone would understate the hull. (An
+    earlier version meant to use r for upright round geoms, but its type test never matched
+    MuJoCo's geom type codes, so every geom already took the bounding sphere; the numbers are
+    unchanged.)"""
     r = 0.0
-    round_types = (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_SPHERE,
-                   mujoco.mjtGeom.mjGEOM_CAPSULE)
     for g in np.flatnonzero(model.geom_bodyid == body_id):
         if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
             continue
-        centre = float(np.hypot(*model.geom_pos[g, :2]))
-        upright = np.allclose(np.abs(model.geom_quat[g]), [1, 0, 0, 0])
-        if model.geom_type[g] in round_types and upright:
-            r = max(r, centre + float(model.geom_size[g, 0]))
-        else:  # bounding sphere: conservative for any other shape or orientation
-            r = max(r, centre + float(model.geom_rbound[g]))
+        r = max(r, float(np.hypot(*model.geom_pos[g, :2])) + float(model.geom_rbound[g]))
     return r
 
 
