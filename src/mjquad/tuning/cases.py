@@ -118,12 +118,16 @@ class CaseReference(ReferenceSource):
         fixed: What each drone holds (its step target), rows (N, ...).
         legs: (rows, mission, origin_W) triples: those rows fly ``mission`` offset by
             ``origin_W`` (N, 3) (the drone's own start on the floor).
+
+    The references of a time are computed once and kept (a world flies the same times in
+    every generation): callers must not write into them.
     """
 
     def __init__(self, fixed: Reference,
                  legs: tuple[tuple[np.ndarray, Mission, np.ndarray], ...] = ()) -> None:
         self.fixed = fixed
         self.legs = legs
+        self._at: dict[float, Reference] = {}
 
     def __call__(self, t_s: float, state: TeamState, active: np.ndarray) -> Reference:
         return self.at(t_s)
@@ -132,12 +136,15 @@ class CaseReference(ReferenceSource):
         """The references at time ``t_s`` (they depend on nothing else)."""
         if not self.legs:
             return self.fixed
-        p, v = self.fixed.p_W.copy(), self.fixed.v_W.copy()
-        for rows, mission, origin in self.legs:
-            r = mission.leader(t_s)
-            p[rows] = origin[rows] + r.p_W
-            v[rows] = r.v_W
-        return Reference(p, v, self.fixed.a_W, self.fixed.yaw_rad)
+        ref = self._at.get(t_s)
+        if ref is None:
+            p, v = self.fixed.p_W.copy(), self.fixed.v_W.copy()
+            for rows, mission, origin in self.legs:
+                r = mission.leader(t_s)
+                p[rows] = origin[rows] + r.p_W
+                v[rows] = r.v_W
+            ref = self._at[t_s] = Reference(p, v, self.fixed.a_W, self.fixed.yaw_rad)
+        return ref
 
 
 class OneGust(WindField):

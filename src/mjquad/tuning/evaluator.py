@@ -123,6 +123,7 @@ class Evaluator:
         self.worlds: dict[tuple[int, bool], tuple] = {}
         self.workers, self.chunk_size, self.fused = workers, chunk_size, fused
         self._flights: dict[tuple[int, bool], FusedFlight] = {}  # fused drivers, per world
+        self._references: dict[tuple[tuple[str, ...], int], CaseReference] = {}
         self._pool: ProcessPoolExecutor | None = None
 
     def costs(self, X: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -231,7 +232,10 @@ class Evaluator:
         legs = tuple((np.arange(j, n, T), TESTS[name].route(), grid)
                      for j, name in enumerate(names) if TESTS[name].mission)
         yaw_ref = np.where(q == "yaw", step, 0.0)
-        reference = CaseReference(Reference.hold(target, yaw_ref), legs)
+        # A function of the tests and the candidate count only: kept, with the references it
+        # has computed, for the next rollout of this layout.
+        reference = self._references.setdefault(
+            (tuple(names), P), CaseReference(Reference.hold(target, yaw_ref), legs))
         task.set_episode(reference=reference, controller=made,
                          episode=Episode(state, initial_rotor_rpm=0.0 if floor else "hover"))
         steps = int(round((MISSION_DURATION_S if floor else self.duration) / self.cdt))
