@@ -1,6 +1,8 @@
 """The tuning rollouts' compiled control step against the reference hooks, and the tests'
 controller: every row flies its own test, whatever else shares the world."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -89,9 +91,18 @@ def test_the_fused_step_refuses_what_it_does_not_reproduce():
     ev.costs(_candidates(ev, k=1))
     physics, task, _ = ev.worlds[(1, False)]
     controller = task.parts.controller
-    import dataclasses
-
     task.parts = dataclasses.replace(task.parts,
                                      sensors=SensorSuite(control_dt_s=task.cdt))
     with pytest.raises(ValueError, match="does not reproduce sensors other than perfect"):
         FusedFlight(physics, task).fly(controller, task.parts.reference, 1)
+
+
+@pytest.mark.parametrize("dt, cdt", [(0.002, 0.01), (0.01, 0.01)])
+def test_fused_costs_at_other_rates(dt, cdt):
+    """Five physics steps per control step, and one: the substep loop is the task's."""
+    base = gains.load("backstepping", "default")
+    kw = dict(physics_timestep_s=dt, control_timestep_s=cdt)
+    ref = tuning.Evaluator("backstepping", "altitude", base, fused=False, **kw)
+    fused = tuning.Evaluator("backstepping", "altitude", base, **kw)
+    X = _candidates(ref, k=2)
+    np.testing.assert_allclose(fused.costs(X)[0], ref.costs(X)[0], rtol=REL)
