@@ -2,9 +2,10 @@
 with every evaluated batch's best cost kept.
 
 The report runs the ``quick`` budget (25 simplex evaluations, then 4 generations of 12); the
-paper's Table 4 budget (population 200, 800 generations) takes 5-17 min per loop on 2 cores
-and is produced by ``mjquad tune --controller pid|backstepping --loop all --budget paper``,
-whose result ships as the ``tuned`` presets (their headers state cost, evaluations and time).
+paper's Table 4 budget (population 200, 800 generations) is ``mjquad tune --controller
+pid|backstepping --loop all --budget paper --workers 2``, about 4 min per controller on 2
+cores (``--loop mission``, the scenarios' flights, about 9.5 min). The shipped ``tuned``
+presets come from the mission loop; their headers state the command, cost and evaluations.
 """
 
 from __future__ import annotations
