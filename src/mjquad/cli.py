@@ -1,4 +1,5 @@
-"""`mjquad` command line: simulate, compare, tune, fit-thrust, scenarios.
+"""`mjquad` command line: simulate, compare, tune, fit-thrust, sweep, render, report, scenarios
+(tune, sweep and report parse and run in their own packages' `command` modules).
 
 Exit codes: 0 the run completed; 2 bad input (one line on stderr naming file, key and value;
 also a missing optional package or, for `render`, no OpenGL backend);
@@ -14,8 +15,14 @@ import sys
 from pathlib import Path
 
 from mjquad.io.figures import MissingDependencyError
-
-EXIT_OK, EXIT_USAGE, EXIT_RUN_FAILED = 0, 2, 3
+from mjquad.io.outputs import (
+    EXIT_OK,
+    EXIT_RUN_FAILED,
+    EXIT_USAGE,
+    check_writable,
+    interrupted,
+    write_or_fail,
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -25,7 +32,6 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     from mjquad.control.registry import CONTROLLERS
-    from mjquad.tuning import BUDGETS, LOOP_TESTS
 
     controllers = tuple(CONTROLLERS)
     p = _Parser(prog="mjquad", description="MuJoCo simulator for teams of OS4 quadrotors.")
@@ -56,25 +62,9 @@ def _parser() -> argparse.ArgumentParser:
                    "(default runs/compare_<name>.json)")
     _progress_flags(c)
     c.set_defaults(func=_compare)
-    t = sub.add_parser("tune", help="tune gains: Nelder-Mead, then evolution (seed Table 4)")
-    t.add_argument("--controller", choices=controllers, required=True)
-    t.add_argument("--loop", choices=tuple(LOOP_TESTS), default="mission",
-                   help="tests to tune on: mission (take-offs from the floor and legs, as the "
-                   "scenarios fly), or the seed's steps: altitude, attitude, position, all")
-    t.add_argument("--budget", choices=tuple(BUDGETS), default="quick",
-                   help="paper: 200 simplex evaluations, population 200, 800 generations")
-    t.add_argument("--optimizer", choices=("ga", "de"), default="ga",
-                   help="evolutionary stage: MATLAB's ga (default) or differential evolution")
-    t.add_argument("--generations", type=int, metavar="N",
-                   help="override the budget's number of generations")
-    t.add_argument("--gains", default="default", help="preset or file to start from")
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--workers", type=int, default=1, help="processes that fly each generation "
-                   "(the result is the same for any number)")
-    t.add_argument("--out", type=Path, help="gain file to write "
-                   "(default runs/<controller>_tuned_<loop>.toml)")
-    t.add_argument("--quiet", action="store_true", help="no progress output")
-    t.set_defaults(func=_tune)
+    from mjquad.tuning.command import add_parser as add_tune
+
+    add_tune(sub, controllers)
     f = sub.add_parser("fit-thrust", help="fit the thrust-RPM polynomial to Table 2")
     f.add_argument("--table", type=Path, help="CSV with columns rpm,thrust_n "
                    "(default: the seed's Table 2)")
@@ -175,15 +165,15 @@ def _simulate(args: argparse.Namespace) -> int:
             result = sim.execute(built, stream=cfg, stop=signals.reason, progress=progress)
         finally:
             progress.close()
-        written = [_write(lambda: metrics.write_json(result.metrics, mjson), mjson),
-                   _write(lambda: result_io.save(result, saved), saved)]
+        written = [write_or_fail(lambda: metrics.write_json(result.metrics, mjson), mjson),
+                   write_or_fail(lambda: result_io.save(result, saved), saved)]
         if not args.no_record:
             written.append(rrd)
         print(summary.run_summary(result))
         for path in written:
             print(f"wrote {path}")
         if result.status == "interrupted":
-            _interrupted(signals, f"at t = {result.sim_time_s:.2f} s of {sc.duration_s:g} s "
+            interrupted(signals, f"at t = {result.sim_time_s:.2f} s of {sc.duration_s:g} s "
                          f"simulated; wrote {', '.join(map(str, written))}")
             return signals.exit_code
     return EXIT_OK if result.status == "completed" else EXIT_RUN_FAILED
@@ -192,7 +182,7 @@ def _simulate(args: argparse.Namespace) -> int:
 def _render(args: argparse.Namespace) -> int:
     from mjquad.io import video
 
-    _check_writable(args.out, "--out")
+    check_writable(args.out, "--out")
     print(video.render_file(args.run, args.out, camera=args.camera, fps=args.fps,
                             width=args.width, height=args.height, speed=args.speed,
                             start_s=args.start, end_s=args.end))
@@ -218,12 +208,6 @@ def _progress(args: argparse.Namespace, total_s: float):
     return Progress(total_s, quiet=args.quiet, every_s=args.progress_every)
 
 
-def _interrupted(signals, what: str) -> None:
-    """The one stderr line of an interrupted command."""
-    print(f"mjquad: interrupted by {signals.name or 'a stop request'} {what}", file=sys.stderr,
-          flush=True)
-
-
 def _check_seed(seed: int | None) -> None:
     """``--seed`` within the range the environment's random state takes (exit 2)."""
     if seed is not None and not 0 <= seed <= 2**32 - 1:
@@ -234,35 +218,11 @@ def _check_outputs(outputs: dict[str, Path], source: str) -> None:
     """Every output writable, no two the same file, none the scenario file (exit 2)."""
     seen = {Path(source).resolve(): "the scenario file"}
     for flag, path in outputs.items():
-        _check_writable(path, flag)
+        check_writable(path, flag)
         where = path.resolve()
         if where in seen:
             raise ValueError(f"{flag} = {path}: is also {seen[where]}; give each its own path")
         seen[where] = f"the {flag} file"
-
-
-def _check_writable(path: Path, flag: str) -> None:
-    """Fails before a long run, not after it, when an output cannot be written (exit 2)."""
-    import os
-
-    if path.exists() and path.is_dir():
-        raise ValueError(f"{flag} = {path}: is a directory, expected a file path")
-    if blocker := next((a for a in path.parents if a.exists() and not a.is_dir()), None):
-        raise ValueError(f"cannot write {path} ({flag}): {blocker} is a file, not a folder")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ValueError(f"cannot write {path} ({flag}): {e.strerror or e}") from None
-    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise ValueError(f"cannot write {path} ({flag}): permission denied")
-
-
-def _write(write, path: Path) -> Path:
-    """Runs a writer; an unwritable path becomes a one-line error (exit 2)."""
-    try:
-        return write()
-    except OSError as e:
-        raise ValueError(f"cannot write {path}: {e.strerror or e}") from None
 
 
 def _compare(args: argparse.Namespace) -> int:
@@ -293,13 +253,13 @@ def _compare(args: argparse.Namespace) -> int:
             if signals.requested():
                 break
         print(summary.compare_table(results))
-        _write(lambda: metrics.write_json({r.controller: r.metrics for r in results}, mjson),
-               mjson)
+        write_or_fail(lambda: metrics.write_json({r.controller: r.metrics for r in results},
+                                                 mjson), mjson)
         figures.step_responses(results, png)
         print(f"wrote {mjson}")
         print(f"wrote {png}")
         if signals.requested():
-            _interrupted(signals, f"during the {results[-1].controller} run; wrote {mjson}, "
+            interrupted(signals, f"during the {results[-1].controller} run; wrote {mjson}, "
                          f"{png}")
             return signals.exit_code
     return EXIT_OK if all(r.status == "completed" for r in results) else EXIT_RUN_FAILED
@@ -325,74 +285,6 @@ def _compare_checks(sc, controllers: list[str], png: Path) -> None:
     if png.suffix and png.suffix[1:].lower() not in formats:
         raise ValueError(f"--png = {png}: unknown figure format {png.suffix!r} (one of "
                          f"{', '.join('.' + f for f in sorted(formats))})")
-
-
-def _tune(args: argparse.Namespace) -> int:
-    import time
-
-    from mjquad import tuning
-    from mjquad.io import gains as gains_mod
-    from mjquad.io import summary
-    from mjquad.io.interrupt import StopSignals
-
-    with StopSignals() as signals:
-        if args.seed < 0:
-            raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
-        base = gains_mod.load(args.controller, args.gains)
-        out = args.out or Path("runs") / f"{args.controller}_tuned_{args.loop}.toml"
-        _check_writable(out, "--out")
-        if args.workers < 1:
-            raise ValueError(f"--workers = {args.workers}: must be an integer >= 1")
-        if args.generations is not None and args.generations < 1:
-            raise ValueError(f"--generations = {args.generations}: must be an integer >= 1")
-        b = tuning.budget_of(args.budget, args.generations)
-        ev = tuning.Evaluator(args.controller, args.loop, base, workers=args.workers)
-        before_metrics = ev.step_metrics(base)
-        t0 = time.perf_counter()
-
-        def progress(stage: str, k: int, best: float, median: float) -> None:
-            total = b["generations"]
-            if stage == "simplex":
-                print(f"simplex: {k} evaluations, cost {best:.4f}", flush=True)
-                return
-            filled = int(30 * k / total)
-            print(f"\rgeneration {k:>4}/{total} [{'#' * filled}{'.' * (30 - filled)}] "
-                  f"best {best:.4f} median {median:.4f} ({time.perf_counter() - t0:.0f} s)",
-                  end="" if k < total else "\n", flush=True)
-
-        print(f"tuning {args.controller} {args.loop} from '{args.gains}': budget {args.budget} "
-              f"({b['simplex_evals']} simplex evaluations, population {b['population']}, "
-              f"{b['generations']} generations, {args.optimizer}); Ctrl-C keeps the best gains "
-              f"so far", flush=True)
-        res = tuning.tune(ev, budget=b, seed=args.seed, optimizer=args.optimizer,
-                          progress=None if args.quiet else progress, stop=signals.requested)
-        ev.close()
-        wall = time.perf_counter() - t0
-        if res.interrupted:
-            print("\ninterrupted: keeping the best gains so far")
-        after_metrics = ev.step_metrics(res.gains)
-        print(summary.tune_table(res, tuple(before_metrics), before_metrics, after_metrics))
-        for name, terms in (("before", res.before_terms), ("after", res.after_terms)):
-            print(f"{name} terms: " + ", ".join(f"{k} {v:.4f}" for k, v in terms.items()))
-        if res.on_faces:
-            print(f"on the search box's faces: {', '.join(res.on_faces)}")
-        rate = res.evaluations / wall if wall > 0 else float("nan")
-        gens = "" if args.generations is None else f" --generations {args.generations}"
-        header = (f"Tuned by `mjquad tune --controller {args.controller} --loop {args.loop} "
-                  f"--budget {args.budget}{gens} --optimizer {args.optimizer} --seed "
-                  f"{args.seed} --workers {args.workers}` from '{args.gains}'.\n"
-                  f"Cost {res.before_cost:.4f} -> {res.after_cost:.4f} (simplex "
-                  f"{res.simplex_cost:.4f}); {res.evaluations} evaluations, {res.generations} "
-                  f"generations in {wall:.0f} s ({rate:.0f} evaluations/s)"
-                  + (", interrupted." if res.interrupted else "."))
-        _write(lambda: out.write_text(gains_mod.dump(args.controller, res.gains, header)), out)
-        print(f"{res.evaluations} evaluations in {wall:.1f} s ({rate:.0f}/s)")
-        print(f"wrote {out}")
-        if res.interrupted:
-            _interrupted(signals, f"after {res.generations} generations ({res.evaluations} "
-                         f"evaluations); wrote the best gains so far to {out}")
-            return signals.exit_code or EXIT_OK
-    return EXIT_OK
 
 
 def _fit_thrust(args: argparse.Namespace) -> int:
