@@ -370,10 +370,14 @@ def warm_up() -> float:
     pairs = z((2, 2), np.int32)  # MuJoCo's contact fields: strided int32 views (one row: C)
     for rows in (pairs[:, 0], pairs[:1, 0]):
         only_resting(rows, rows, z(1, np.int64), z(1, bool), 0)
-    substep(z((1, 9)), z(6), z((4, 3)), z(8), z((1, 6)), z(1, np.int64),
-            np.arange(6, dtype=np.int64)[None], np.arange(4, dtype=np.int64)[None],
-            np.arange(4, dtype=np.int64)[None], np.arange(4, 8, dtype=np.int64)[None],
-            z((1, 4)), z((1, 4)), z((1, 3)), z(4), 1.0, 0.0, z((4, 3)), 0.0, 0.0, z(3),
-            z((4, 3)), 1.0, 1.0, z(4, dtype=bool), z(9), 1, z((4, 3)), z((4, 3)), z(4),
-            z((1, 4)), z((1, 3)))
+    still = z((1, 3))
+    moving = z((1, 3))
+    moving.flags.writeable = False  # wind fields hand out read-only arrays
+    for wind in (still, moving):
+        substep(z((1, 9)), z(6), z((4, 3)), z(8), z((1, 6)), z(1, np.int64),
+                np.arange(6, dtype=np.int64)[None], np.arange(4, dtype=np.int64)[None],
+                np.arange(4, dtype=np.int64)[None], np.arange(4, 8, dtype=np.int64)[None],
+                z((1, 4)), z((1, 4)), wind, z(4), 1.0, 0.0, z((4, 3)), 0.0, 0.0, z(3),
+                z((4, 3)), 1.0, 1.0, z(4, dtype=bool), z(9), 1, z((4, 3)), z((4, 3)), z(4),
+                z((1, 4)), z((1, 3)))
     return time.perf_counter() - t0

@@ -284,12 +284,15 @@ def warm_up() -> None:
     if _WARM:
         return
     z, ones = np.zeros((2, 3)), np.ones(2, dtype=bool)
-    exchange_loss_free(1, 1, 2, np.zeros(2), np.zeros((2, 2, 3)), np.zeros((2, 2, 3)),
-                       np.ones((2, 2), bool), 0.0, z, z, ones, np.zeros(2), z.copy(), z.copy(),
-                       z.copy(), z.copy(), 0.5, ones.copy())
+    # A flight passes the team state as views of MuJoCo's qpos / qvel rows ('A' layout);
+    # other callers (tests, a state built by hand) pass whole arrays ('C'): both are compiled.
+    for p in (z, np.zeros((2, 7))[:, :3]):
+        exchange_loss_free(1, 1, 2, np.zeros(2), np.zeros((2, 2, 3)), np.zeros((2, 2, 3)),
+                           np.ones((2, 2), bool), 0.0, p, p, ones, np.zeros(2), z.copy(),
+                           z.copy(), z.copy(), z.copy(), 0.5, ones.copy())
+        team_step(0, np.zeros(3), np.zeros(3), np.zeros((3, 3)), 0.0, 0.0, np.zeros(3),
+                  np.zeros(3), np.zeros(3), 0.0, 0.0, z, z, z, ones, 1.0, 1.0, True, z.copy(),
+                  ones, 1.0, 1.0, 0.01, p, np.zeros((1, 3)), z, 0.0, np.zeros((5, 2, 3)),
+                  np.zeros(2))
     separation_grid(z, z, ones, ones, 1.0, 1.0)
-    team_step(0, np.zeros(3), np.zeros(3), np.zeros((3, 3)), 0.0, 0.0, np.zeros(3),
-              np.zeros(3), np.zeros(3), 0.0, 0.0, z, z, z, ones, 1.0, 1.0, True, z.copy(),
-              ones, 1.0, 1.0, 0.01, z, np.zeros((1, 3)), z, 0.0, np.zeros((5, 2, 3)),
-              np.zeros(2))
     _WARM = True
