@@ -206,6 +206,26 @@ def test_decimated_keeps_every_stride_th_step_within_capacity():
     np.testing.assert_array_equal(out.p_W, tr.p_W[::16])
 
 
+def _two_drones(steps: int) -> Trajectory:
+    tr = _slice(_synthetic(moving=True).trajectory, 0, steps)
+    return Trajectory(**{f.name: (v[:, :2] if (v := getattr(tr, f.name)).ndim > 1 else v)
+                         for f in dataclasses.fields(tr)})
+
+
+def test_a_handed_out_trajectory_does_not_change_when_the_log_goes_on():
+    tr = _two_drones(60)
+    d = Decimated(2, 16)
+    d.add(_slice(tr, 0, 10), 0)
+    first = d.trajectory()
+    kept = {f.name: getattr(first, f.name).copy() for f in dataclasses.fields(Trajectory)}
+    d.add(_slice(tr, 10, 14), 10)  # after the hand-out, into rows it does not show
+    d.add(_slice(tr, 14, 60), 14)  # halves the buffer: moves the rows it shows
+    assert d.stride > 1
+    for name, value in kept.items():
+        np.testing.assert_array_equal(getattr(first, name), value)
+    np.testing.assert_array_equal(d.trajectory().t_s, tr.t_s[::d.stride])
+
+
 def _times(rrd: Path, entity: str, component: str) -> np.ndarray:
     from rerun.chunk import RrdReader
 

@@ -70,6 +70,37 @@ def estimates(state: TeamState, extras: dict) -> dict:
     return out
 
 
+def write_sample(b: dict[str, np.ndarray], k: int, t_s: float, state: TeamState,
+                 ref: Reference, u: np.ndarray, rotors: RotorBank, thrust_n: np.ndarray,
+                 active: np.ndarray, z_meas_m: np.ndarray, extras: dict | None) -> None:
+    """Copies one sample into row ``k`` of the block ``b`` (every Trajectory field; arguments
+    as :meth:`TrajectoryLog.append`'s): one slice assignment per field."""
+    b["t_s"][k] = t_s
+    b["p_W"][k] = state.p_W
+    b["q_WB"][k] = state.q_WB
+    b["v_W"][k] = state.v_W
+    b["w_B"][k] = state.w_B
+    b["p_ref_W"][k] = ref.p_W
+    b["yaw_ref_rad"][k] = ref.yaw_rad
+    b["u"][k] = u
+    b["rotor_cmd_rpm"][k] = rotors.cmd_rpm
+    b["rotor_speed_rpm"][k] = rotors.speed_rpm
+    b["thrust_n"][k] = thrust_n
+    b["active"][k] = active
+    b["z_meas_m"][k] = z_meas_m
+    extras = extras or {}
+    b["slot_W"][k] = extras.get("slot_W", ref.p_W)
+    b["leader"][k] = int(extras.get("leader", 0))
+    for key in ("wind_W", "drag_W"):
+        b[key][k] = extras.get(key, 0.0)
+    if extras.keys() >= _ESTIMATE_KEYS:
+        for key in ESTIMATES:
+            b[key][k] = extras[key]
+    else:
+        for key, value in estimates(state, extras).items():
+            b[key][k] = value
+
+
 class TrajectoryLog:
     """Per-control-step samples of N drones (all of them: memory grows with the run).
 
@@ -104,30 +135,7 @@ class TrajectoryLog:
         """Adds one sample (arrays are copied). ``extras`` may carry slot_W, leader, wind_W,
         drag_W and the :data:`ESTIMATES` (each defaults to the truth)."""
         b, k = self._next_row()
-        b["t_s"][k] = t_s
-        b["p_W"][k] = state.p_W
-        b["q_WB"][k] = state.q_WB
-        b["v_W"][k] = state.v_W
-        b["w_B"][k] = state.w_B
-        b["p_ref_W"][k] = ref.p_W
-        b["yaw_ref_rad"][k] = ref.yaw_rad
-        b["u"][k] = u
-        b["rotor_cmd_rpm"][k] = rotors.cmd_rpm
-        b["rotor_speed_rpm"][k] = rotors.speed_rpm
-        b["thrust_n"][k] = thrust_n
-        b["active"][k] = active
-        b["z_meas_m"][k] = z_meas_m
-        extras = extras or {}
-        b["slot_W"][k] = extras.get("slot_W", ref.p_W)
-        b["leader"][k] = int(extras.get("leader", 0))
-        for key in ("wind_W", "drag_W"):
-            b[key][k] = extras.get(key, 0.0)
-        if extras.keys() >= _ESTIMATE_KEYS:
-            for key in ESTIMATES:
-                b[key][k] = extras[key]
-        else:
-            for key, value in estimates(state, extras).items():
-                b[key][k] = value
+        write_sample(b, k, t_s, state, ref, u, rotors, thrust_n, active, z_meas_m, extras)
         self._k = k + 1
 
     def _next_row(self) -> tuple[dict[str, np.ndarray], int]:

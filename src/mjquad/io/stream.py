@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mjquad.io.accumulate import MetricsAccumulator
-from mjquad.io.log import field_layout, sample_values
+from mjquad.io.log import field_layout, write_sample
 from mjquad.io.recording import Recorder, recording_id_of
 from mjquad.io.result import Result, Route, Trajectory
 from mjquad.io.scenario import Scenario
@@ -85,6 +85,7 @@ class Decimated:
         self.arrays = {k: np.empty((self.capacity, *shape), dtype=dt)
                        for k, (shape, dt) in self.layout.items()}
         self.size, self.stride = 0, 1
+        self._shared = False  # trajectory() handed out views of the buffers
 
     def add(self, block: Trajectory, step0: int) -> None:
         """Adds the block whose first row is control step ``step0`` (0-based)."""
@@ -101,14 +102,27 @@ class Decimated:
         self.size += kept
 
     def _halve(self) -> None:
+        self._unshare()
         keep = np.arange(0, self.size, 2)
         for arr in self.arrays.values():
             arr[:len(keep)] = arr[keep]
         self.size, self.stride = len(keep), self.stride * 2
 
+    def _unshare(self) -> None:
+        """Before moving kept rows (:meth:`_halve`) after a :meth:`trajectory` handed them
+        out: new buffers with the kept rows (new rows go past the handed-out ones)."""
+        if self._shared:
+            for k, a in self.arrays.items():
+                fresh = np.empty_like(a)
+                fresh[:self.size] = a[:self.size]
+                self.arrays[k] = fresh
+            self._shared = False
+
     def trajectory(self) -> Trajectory:
-        """The kept samples (copies)."""
-        return Trajectory(**{k: a[:self.size].copy() for k, a in self.arrays.items()})
+        """The kept samples: views of the buffers, which no later write changes (the next
+        write into kept rows goes to new buffers)."""
+        self._shared = True
+        return Trajectory(**{k: a[:self.size] for k, a in self.arrays.items()})
 
 
 class StreamLog:
@@ -154,10 +168,8 @@ class StreamLog:
                z_meas_m: np.ndarray, extras: dict | None = None) -> None:
         """Adds one sample (copied into the block); a full block is flushed."""
         j = self.rows
-        values = sample_values(t_s, state, ref, u, rotors, thrust_n, active, z_meas_m, extras,
-                               self.n)
-        for k, arr in self.block.items():
-            arr[j] = values[k]
+        write_sample(self.block, j, t_s, state, ref, u, rotors, thrust_n, active, z_meas_m,
+                     extras)
         self.rows = j + 1
         self.t_last = float(t_s)
         if self.rows == self.block_steps:
