@@ -354,12 +354,15 @@ def only_resting(geom1, geom2, geom_drone, active, floor_id):
     return True
 
 
+_WARM = False  # warm_up() has run in this process
+
+
 def warm_up() -> float:
     """Compiles the kernels, or loads them from numba's cache, with one-drone calls on dummy
     arrays; returns the seconds it took (0 when already loaded in this process). The builder
     calls it, so that the stepping loop never pays the compile."""
-    if (substep.signatures and body_to_world.signatures and all_finite.signatures
-            and only_resting.signatures):
+    global _WARM
+    if _WARM:
         return 0.0
     import time
 
@@ -380,4 +383,5 @@ def warm_up() -> float:
                 z((1, 4)), z((1, 4)), wind, z(4), 1.0, 0.0, z((4, 3)), 0.0, 0.0, z(3),
                 z((4, 3)), 1.0, 1.0, z(4, dtype=bool), z(9), 1, z((4, 3)), z((4, 3)), z(4),
                 z((1, 4)), z((1, 3)))
+    _WARM = True
     return time.perf_counter() - t0
