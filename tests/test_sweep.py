@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mjquad import cli
@@ -225,3 +226,31 @@ def test_sigint_keeps_finished_rows_and_resumes(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     assert f"{len(kept)} already in" in res.stdout
     assert [r["seed"] for r in read_rows(tmp_path)] == list(range(6))
+
+
+@pytest.mark.parametrize("scenario, overrides, seeds", [
+    ("noise", (("duration_s", 15.0),), (0, 1, 0)),
+    ("turbulence", (("duration_s", 15.0),), (3, 4)),
+    ("failure", (("duration_s", 50.0), ("comms.loss", 0.2), ("comms.latency_s", 0.02)), (1, 2)),
+])
+def test_a_world_flown_again_for_another_seed_gives_a_fresh_worlds_numbers(
+        scenario, overrides, seeds) -> None:
+    """A worker flies the world it flew last again when only the seed differs
+    (sim.reseed): every metric and sample equals a world built for that seed."""
+    from mjquad.sweep import engine
+
+    payloads = [materialise(Job(scenario, "pid", s, overrides)) for s in seeds]
+    fresh = []
+    for p in payloads:
+        engine.forget_world()
+        fresh.append(engine.fly(p))
+    engine.forget_world()
+    again = [engine.fly(p) for p in payloads]  # the first builds, the others reuse
+    engine.forget_world()
+    for a, b in zip(fresh, again, strict=True):
+        assert a.seed == b.seed and a.status == b.status
+        assert _untimed([flatten(a.metrics)]) == _untimed([flatten(b.metrics)])
+        for name in ("p_W", "u", "rotor_speed_rpm", "p_est_W", "wind_W", "active"):
+            np.testing.assert_array_equal(getattr(a.trajectory, name),
+                                          getattr(b.trajectory, name))
+    assert fresh[0].metrics != fresh[1].metrics  # the seed matters in these scenarios

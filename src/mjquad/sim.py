@@ -275,6 +275,21 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
                  hull)
 
 
+def reseed(b: Built, seed: int) -> Built:
+    """The same world for another seed: the compiled model, Environment, task and parts are
+    kept, and the next episode draws its noise, wind, radio losses and gusts from ``seed``
+    (every part takes its random stream at reset). A sweep over seeds builds once: a
+    100-drone world is built in about 0.65 s, a 10 s flight of it takes about 0.4 s.
+
+    Returns:
+        A Built that shares ``b``'s live objects (``b`` itself is then stale: its episode
+        names the old seed).
+    """
+    episode = dataclasses.replace(b.episode, seed=int(seed))
+    b.task.set_episode(episode=episode)
+    return dataclasses.replace(b, episode=episode)
+
+
 def run(sc: Scenario, *, controller: str | None = None, gains: str | None = None,
         seed: int | None = None, linear_transmission: bool = True,
         stream: StreamConfig | None = None) -> Result:

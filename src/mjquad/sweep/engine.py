@@ -38,6 +38,10 @@ StopFn = Callable[[], object]
 ProgressFn = Callable[[int, int], None]  # (runs finished, runs in all)
 RowFn = Callable[[Row], None]
 
+#: The world this process flew last, kept for its next job: (key, Built). A job that differs
+#: from it only in its seed flies it again (:func:`mjquad.sim.reseed`) instead of building.
+_world: tuple[tuple, Any] | None = None
+
 
 def headless() -> None:
     """mjquad never renders here: without this dm_control probes GLFW and warns on
@@ -70,19 +74,40 @@ def error_row(job: Job, err: BaseException, wall_time_s: float = 0.0) -> Row:
             "wall_time_s": wall_time_s}
 
 
+def forget_world() -> None:
+    """Drops the world kept for the next job (the next job builds its own)."""
+    global _world
+    _world = None
+
+
 def fly(payload: Payload, *, rrd_path: Path | None = None,
         stop: StopFn | None = None) -> Result:
-    """Flies a payload as ``mjquad simulate`` does; returns the Result (metrics attached)."""
+    """Flies a payload as ``mjquad simulate`` does; returns the Result (metrics attached).
+
+    The world is built for the payload, or the one this process flew last is flown again
+    when only the seed differs (the same numbers: tests/test_sweep.py); a flight that raises
+    drops it."""
     from mjquad import sim
     from mjquad.io.stream import StreamConfig
 
-    sc, job = payload.scenario(), payload.job
-    with tempfile.TemporaryDirectory(prefix="mjquad-sweep-") as tmp:
-        gains = Path(tmp) / Path(payload.gains_source).name
-        gains.write_text(payload.gains_text, encoding="utf-8")
-        built = sim.build(sc, controller=job.controller, gains=str(gains), seed=job.seed)
-    cfg = StreamConfig(rrd_path=rrd_path, rate_hz=sc.physics.record_rate_hz)
-    return sim.execute(built, stream=cfg, stop=stop)
+    global _world
+    job = payload.job
+    key = (json.dumps(payload.document, sort_keys=True), payload.source, payload.default_name,
+           job.controller, payload.gains_text)
+    if _world is not None and _world[0] == key:  # only the seed differs: fly the same world
+        built = sim.reseed(_world[1], job.seed)
+    else:
+        _world = None
+        sc = payload.scenario()
+        with tempfile.TemporaryDirectory(prefix="mjquad-sweep-") as tmp:
+            gains = Path(tmp) / Path(payload.gains_source).name
+            gains.write_text(payload.gains_text, encoding="utf-8")
+            built = sim.build(sc, controller=job.controller, gains=str(gains), seed=job.seed)
+    _world = None  # kept again only if this flight returns
+    cfg = StreamConfig(rrd_path=rrd_path, rate_hz=built.scenario.physics.record_rate_hz)
+    result = sim.execute(built, stream=cfg, stop=stop)
+    _world = (key, built)
+    return result
 
 
 def work(payload: Payload, stop: StopFn | None = None) -> Answer:
