@@ -15,6 +15,8 @@ ratio, and where one control step's wall time goes:
     guidance   the reference source: radio, leader-follower, formation, avoidance
     logging    the per-step sample log
     other      composer's own step (observables, hooks), checks, contacts
+and the floor under the task: composer's step with the task's hooks replaced by no-ops,
+without and with MuJoCo stepping the team in flight (what no task can go below);
 and, with ``--record``, the cost of recording: the same flight run the way ``mjquad simulate``
 runs it (streamed metrics, decimated trajectory), once without and once with the ``.rrd``
 written as it goes, and the ratio of their wall times.
@@ -171,6 +173,38 @@ def run_one(n: int, args) -> dict:
             "steps": result.physics_steps}
 
 
+def composer_floor(sc: scenario.Scenario, steps: int = 1000) -> tuple[float, float]:
+    """What a control step costs before any of the task's work, us: composer's
+    ``Environment.step`` with the task's three per-step hooks replaced by no-ops, (a) with the
+    physics step a no-op too, (b) with MuJoCo stepping the team in flight (lifted to 5 km and
+    falling freely: no contacts, as in the mission's flight). No task can make a control step
+    cheaper than (b)."""
+    built = sim.build(sc)
+    env, task = built.env, built.task
+    env.reset()
+    physics = env.physics
+    data = physics.data.ptr
+    data.qpos[task.view.qpos_idx[:, 2]] = 5000.0
+    mujoco.mj_forward(physics.model.ptr, data)
+
+    def noop(*args, **kwargs) -> None:
+        return None
+
+    task.before_step = task.after_step = task.before_substep = noop  # instance attributes
+    action = np.zeros(0)
+    out = []
+    for stub_physics in (True, False):
+        step = physics.step
+        if stub_physics:
+            physics.step = noop
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            env.step(action)
+        out.append(1e6 * (time.perf_counter() - t0) / steps)
+        physics.step = step
+    return out[0], out[1]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 10, 100])
@@ -207,6 +241,13 @@ def main() -> None:
             line += (f"; simulate-style run {off:.2f} s without the recording, {on:.2f} s "
                      f"with it (+{100 * (on / off - 1):.0f} %, {args.duration / on:.1f}x RT)")
         print(line)
+        alone, flying = composer_floor(scenario_for(n, args.duration, args.dt, args.control_dt,
+                                                    args.guidance_dt))
+        cdt = args.control_dt
+        print(f"     floor under the task: composer's step alone {alone:.1f} us, with the "
+              f"physics in flight {flying:.1f} us per control step (at most "
+              f"{cdt / (flying * 1e-6):.0f}x real time); the hooks take the other "
+              f"{max(per_step_us - flying, 0.0):.0f} us")
 
 
 if __name__ == "__main__":
