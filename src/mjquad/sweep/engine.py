@@ -106,6 +106,7 @@ def fly(payload: Payload, *, rrd_path: Path | None = None,
     _world = None  # kept again only if this flight returns
     cfg = StreamConfig(rrd_path=rrd_path, rate_hz=built.scenario.physics.record_rate_hz)
     result = sim.execute(built, stream=cfg, stop=stop)
+    built.task.log = None  # the kept world does not keep this run's samples alive
     _world = (key, built)
     return result
 
