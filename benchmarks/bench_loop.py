@@ -23,7 +23,10 @@ written as it goes, and the ratio of their wall times.
 
 Usage:
     python benchmarks/bench_loop.py [--sizes 1 10 100] [--duration 30] [--dt 0.005]
-        [--control-dt 0.01] [--guidance-dt 0] [--record] [--reference]
+        [--control-dt 0.01] [--guidance-dt 0] [--record] [--reference] [--repeats 1]
+
+``--repeats K`` flies each size K times and reports the fastest flight (its bare rate and
+phase split with it): the one least disturbed by other work on the machine.
 
 Measured numbers belong in the README; nothing here asserts a speed.
 """
@@ -218,14 +221,18 @@ def main() -> None:
     ap.add_argument("--reference", action="store_true",
                     help="the numpy reference paths (substep, controller, mixer, sensors) "
                          "instead of the compiled kernels")
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="flights per size; the fastest is reported (default 1)")
     args = ap.parse_args()
+    if args.repeats < 1:
+        ap.error(f"--repeats = {args.repeats}: must be >= 1")
     print(f"free mission in a wedge, {args.duration:g} s simulated, physics {args.dt} s, "
           f"control {args.control_dt} s, guidance {args.guidance_dt or args.control_dt} s, "
           f"{'numpy reference paths' if args.reference else 'compiled kernels'}")
     print(f"{'N':>4} {'build s':>8} {'loop x RT':>10} {'bare x RT':>10} {'ratio':>6}  "
           + " ".join(f"{p:>9}" for p in PHASES) + "   (% of the loop's wall time)")
     for n in args.sizes:
-        r = run_one(n, args)
+        r = min((run_one(n, args) for _ in range(args.repeats)), key=lambda x: x["wall"])
         share = " ".join(f"{100 * r['phases'][p] / r['wall']:>8.1f}%" for p in PHASES)
         print(f"{n:>4} {r['build_s']:>8.2f} {r['rtf']:>10.1f} {r['bare']:>10.1f} "
               f"{r['bare'] / r['rtf']:>6.1f}  {share}   [{r['status']}]")
