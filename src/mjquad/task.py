@@ -282,13 +282,14 @@ class TeamTask(composer.Task):
         t = float(data.time)
         self.check_step(physics, t, state)
         extras = parts.reference.telemetry()
-        extras["wind_W"] = self._still_air if self._air_still else parts.wind(t, state.p_W)
+        if not self._air_still:  # (still air, no drag: not given, the log's zeros)
+            extras["wind_W"] = parts.wind(t, state.p_W)
         drag = next((c for c in parts.aero if c.last_force_B is not None), None)
-        drag_W = np.zeros((self.n, 3))
         if drag is not None:
+            drag_W = np.zeros((self.n, 3))
             kernels.body_to_world(data.xmat, self.view.body_ids,
                                   np.ascontiguousarray(drag.last_force_B, float), drag_W)
-        extras["drag_W"] = drag_W
+            extras["drag_W"] = drag_W
         # The measurement of the state now: recorded with it, and the next step's controllers
         # receive this same one (MeasurementSensor.observe / measure).
         seen = parts.sensors.observe(state, self.rotors.speed_rpm)

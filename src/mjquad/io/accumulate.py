@@ -67,7 +67,10 @@ def separation_per_sample(p_W: np.ndarray, active: np.ndarray) -> np.ndarray:
 def warm_up() -> None:
     """Compiles (first process on a machine, ~3 s) or loads (numba's cache, ~7 ms) the
     separation kernel, so that a run's first block does not pay it."""
-    separation_per_sample(np.zeros((1, 2, 3)), np.ones((1, 2), dtype=bool))
+    p_W = np.zeros((1, 2, 3))
+    separation_per_sample(p_W, np.ones((1, 2), dtype=bool))
+    p_W.flags.writeable = False  # a full log's positions shared with perfect estimates
+    separation_per_sample(p_W, np.ones((1, 2), dtype=bool))
 
 
 def separation_per_sample_reference(p_W: np.ndarray, active: np.ndarray) -> np.ndarray:

@@ -21,6 +21,13 @@ _FIELDS = ("t_s", "p_W", "q_WB", "v_W", "w_B", "p_ref_W", "yaw_ref_rad", "u", "r
 #: What the sensors and the state estimator returned (``extras`` keys; the truth by default).
 ESTIMATES = ("p_meas_W", "p_est_W", "v_est_W", "rpy_est_rad")
 _ESTIMATE_KEYS = frozenset(ESTIMATES)
+#: Fields a :class:`TrajectoryLog` stores only once a sample differs from their default: the
+#: estimates that are the very truth arrays (perfect sensors), and the wind and drag no sample
+#: gave (still air, no body drag: zeros). The Trajectory then shares the truth's array or
+#: gets zeros that take no memory until written.
+_TRUTH_OF = {"p_meas_W": "p_W", "p_est_W": "p_W", "v_est_W": "v_W"}
+_ZERO_UNLESS_GIVEN = ("wind_W", "drag_W")
+_NOTHING_LAZY: frozenset[str] = frozenset()
 
 
 def field_layout(n_drones: int) -> dict[str, tuple[tuple[int, ...], type]]:
@@ -72,9 +79,11 @@ def estimates(state: TeamState, extras: dict) -> dict:
 
 def write_sample(b: dict[str, np.ndarray], k: int, t_s: float, state: TeamState,
                  ref: Reference, u: np.ndarray, rotors: RotorBank, thrust_n: np.ndarray,
-                 active: np.ndarray, z_meas_m: np.ndarray, extras: dict | None) -> None:
-    """Copies one sample into row ``k`` of the block ``b`` (every Trajectory field; arguments
-    as :meth:`TrajectoryLog.append`'s): one slice assignment per field."""
+                 active: np.ndarray, z_meas_m: np.ndarray, extras: dict | None,
+                 lazy: frozenset[str] | set[str] = _NOTHING_LAZY) -> None:
+    """Copies one sample into row ``k`` of the block ``b`` (every Trajectory field but those in
+    ``lazy``, which the caller keeps; arguments as :meth:`TrajectoryLog.append`'s): one slice
+    assignment per field."""
     b["t_s"][k] = t_s
     b["p_W"][k] = state.p_W
     b["q_WB"][k] = state.q_WB
@@ -91,14 +100,17 @@ def write_sample(b: dict[str, np.ndarray], k: int, t_s: float, state: TeamState,
     extras = extras or {}
     b["slot_W"][k] = extras.get("slot_W", ref.p_W)
     b["leader"][k] = int(extras.get("leader", 0))
-    for key in ("wind_W", "drag_W"):
-        b[key][k] = extras.get(key, 0.0)
+    for key in _ZERO_UNLESS_GIVEN:
+        if key not in lazy:
+            b[key][k] = extras.get(key, 0.0)
     if extras.keys() >= _ESTIMATE_KEYS:
         for key in ESTIMATES:
-            b[key][k] = extras[key]
+            if key not in lazy:
+                b[key][k] = extras[key]
     else:
         for key, value in estimates(state, extras).items():
-            b[key][k] = value
+            if key not in lazy:
+                b[key][k] = value
 
 
 class TrajectoryLog:
@@ -107,6 +119,12 @@ class TrajectoryLog:
     Samples are written into preallocated blocks of rows per field (one slice assignment per
     field and step, no per-step allocation; about :attr:`BLOCK_DRONE_ROWS` drone-samples a
     block); :meth:`freeze` joins the blocks.
+
+    An estimate that is, sample after sample, the very array of the truth (``extras["p_est_W"]
+    is state.p_W``: perfect sensors), and a wind or drag no sample gives, is not copied: the
+    frozen Trajectory shares the truth's array (then read-only, as is the truth's) or has
+    zeros. From the first sample that differs, the field is stored as any other (the rows
+    before it filled with what they were).
     """
 
     #: Every control step is kept.
@@ -119,12 +137,14 @@ class TrajectoryLog:
         self._layout = field_layout(n_drones)
         self._rows = int(np.clip(self.BLOCK_DRONE_ROWS // max(n_drones, 1), 64, 1024))
         self._full: list[dict[str, np.ndarray]] = []
+        #: Fields not stored while every sample has had their default (see the class doc).
+        self._lazy = {*_TRUTH_OF, *_ZERO_UNLESS_GIVEN}
         self._block = self._new_block()
         self._k = 0  # rows used in the current block
 
     def _new_block(self) -> dict[str, np.ndarray]:
         return {k: np.empty((self._rows, *shape), dtype=dtype)
-                for k, (shape, dtype) in self._layout.items()}
+                for k, (shape, dtype) in self._layout.items() if k not in self._lazy}
 
     def __len__(self) -> int:
         return len(self._full) * self._rows + self._k
@@ -135,8 +155,23 @@ class TrajectoryLog:
         """Adds one sample (arrays are copied). ``extras`` may carry slot_W, leader, wind_W,
         drag_W and the :data:`ESTIMATES` (each defaults to the truth)."""
         b, k = self._next_row()
-        write_sample(b, k, t_s, state, ref, u, rotors, thrust_n, active, z_meas_m, extras)
+        lazy = self._lazy
+        if lazy:
+            given = extras or {}
+            for key in [key for key in lazy if not _is_default(key, state, given)]:
+                self._store(key)
+        write_sample(b, k, t_s, state, ref, u, rotors, thrust_n, active, z_meas_m, extras,
+                     lazy)
         self._k = k + 1
+
+    def _store(self, key: str) -> None:
+        """Stores ``key`` from now on: in the current block (its rows so far filled with their
+        default) and in every new block."""
+        self._lazy.discard(key)
+        shape, dtype = self._layout[key]
+        a = np.empty((self._rows, *shape), dtype=dtype)
+        a[:self._k] = _default_rows(key, self._block, self._k)
+        self._block[key] = a
 
     def _next_row(self) -> tuple[dict[str, np.ndarray], int]:
         """The block and row the next sample goes to (a full block is kept, a new one made);
@@ -147,13 +182,46 @@ class TrajectoryLog:
         return self._block, self._k
 
     def _stacked(self) -> dict[str, np.ndarray]:
-        """Every field's samples so far, joined over the blocks."""
+        """Every field's samples so far, joined over the blocks (a field never stored: the
+        truth's array itself, read-only, or zeros)."""
         blocks = [*self._full, {key: a[:self._k] for key, a in self._block.items()}]
-        return {key: np.concatenate([b[key] for b in blocks]) for key in self._layout}
+        out = {key: np.concatenate([b[key] for b in blocks]) for key in self._layout
+               if all(key in b for b in blocks)}
+        for key in self._layout:
+            if key in out:
+                continue
+            if key in self._lazy:  # no sample differed from the default
+                if key in _TRUTH_OF:
+                    out[key] = out[_TRUTH_OF[key]]
+                    out[key].flags.writeable = False
+                else:
+                    shape, dtype = self._layout[key]
+                    out[key] = np.zeros((len(self), *shape), dtype=dtype)
+            else:  # stored from some block on: the earlier blocks' rows are the default
+                out[key] = np.concatenate(
+                    [b[key] if key in b else _default_rows(key, b, len(b["t_s"]))
+                     for b in blocks])
+        return out
 
     def freeze(self) -> Trajectory:
         """The samples as a :class:`Trajectory` of stacked arrays."""
         return Trajectory(**self._stacked())
+
+
+def _is_default(key: str, state: TeamState, extras: dict) -> bool:
+    """Whether this sample's ``key`` is its default (see :class:`TrajectoryLog`)."""
+    if key in _TRUTH_OF:
+        truth = getattr(state, _TRUTH_OF[key])
+        return extras.get(key, truth) is truth
+    return key not in extras
+
+
+def _default_rows(key: str, block: dict[str, np.ndarray], rows: int) -> np.ndarray:
+    """The first ``rows`` rows of a field that has had its default so far in ``block`` (all
+    lazy fields are (N, 3) per sample, as p_W)."""
+    if key in _TRUTH_OF:
+        return block[_TRUTH_OF[key]][:rows]
+    return np.zeros((rows, *block["p_W"].shape[1:]))
 
 
 class FieldLog(TrajectoryLog):
@@ -175,6 +243,7 @@ class FieldLog(TrajectoryLog):
         self.fields = tuple(dict.fromkeys(fields))
         super().__init__(n_drones)
         self._layout = {k: self._layout[k] for k in self.fields}
+        self._lazy = set()  # (it writes every kept field)
         self._block = self._new_block()
 
     def append(self, t_s: float, state: TeamState, ref: Reference, u: np.ndarray,

@@ -52,7 +52,9 @@ class Trajectory:
         v_est_W: Velocity the state estimator returned, world frame, (T, N, 3), m/s.
         rpy_est_rad: Roll, pitch, yaw (Z-Y-X) the estimator returned, (T, N, 3), rad.
         The four estimator series default to the truth (p_W, v_W, the Euler angles of q_WB)
-        when not given (perfect sensors; files saved before they existed).
+        when not given (perfect sensors; files saved before they existed). A full log
+        (:class:`~mjquad.io.log.TrajectoryLog`) of perfect sensors shares the truth's arrays
+        for p_meas_W, p_est_W and v_est_W (stored once): those arrays are then read-only.
     """
 
     t_s: np.ndarray
