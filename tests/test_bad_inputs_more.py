@@ -78,6 +78,13 @@ BAD_SCENARIOS = {
                        "controller.gains = 'fast': unknown pid gains preset 'fast'"),
     "missing_gain_file": ("[controller]\ngains = 'nothere.toml'\n",
                           "controller.gains = 'nothere.toml': no such gain file"),
+    "empty": ("", "empty scenario: the file has no keys"),
+    "comments_only": ("# nothing here\n\n", "empty scenario: the file has no keys"),
+    "duplicate_key": ("seed = 0\nduration_s = 1\nseed = 1\n",
+                      "invalid TOML: Cannot overwrite a value (at line 3, column 9): 'seed = 1'"),
+    "departs_after_end": ("duration_s = 2\n[mission]\nwaypoints_m = [[10, 0]]\n"
+                          "depart_s = 1000\n",
+                          "mission.depart_s = 1000.0: must be before duration_s = 2.0"),
 }
 
 
@@ -158,7 +165,7 @@ def test_seed_beyond_32_bits(tmp_path, capsys):
 def test_outputs_never_overwrite_each_other_or_the_scenario(tmp_path, capsys):
     sc = tmp_path / "short.toml"
     sc.write_text("duration_s = 0.5\n")
-    same = tmp_path / "same.out"
+    same = tmp_path / "same.npz"  # (a --result without .npz is written with it appended)
     err = _one_line_error(*_main(["simulate", "--scenario", sc, "--metrics", same, "--result",
                                   same, "--no-record"], capsys))
     assert f"--result = {same}: is also the --metrics file" in err

@@ -137,6 +137,10 @@ def main(argv: list[str] | None = None) -> int:
         # ScenarioError, GainsError and FormationError are ValueErrors.
         print(f"mjquad: error: {str(e).splitlines()[0]}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as e:  # a file the user named that cannot be read or written
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"mjquad: error: {where}{e.strerror or e}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -150,11 +154,21 @@ def _simulate(args: argparse.Namespace) -> int:
         _check_seed(args.seed)
         sc = scenario.load(args.scenario, check_gains=args.gains is None)
         controller = args.controller or sc.controller.type
+        if args.gains is None and controller != sc.controller.type:
+            _check_scenario_gains(sc, controller, f"flown by --controller {controller}")
         seed = sc.seed if args.seed is None else args.seed
         stem = f"{sc.name}_{controller}_seed{seed}"
         rrd = args.out or Path("runs") / f"{stem}.rrd"
         mjson = args.metrics or Path("runs") / f"{stem}.json"
         saved = args.result or Path("runs") / f"{stem}.npz"
+        if saved.suffix != ".npz":  # what result.save writes
+            saved = saved.with_name(saved.name + ".npz")
+        if args.no_record:
+            given = [f for f, v in (("--out", args.out), ("--record-rate", args.record_rate))
+                     if v is not None]
+            if given:
+                raise ValueError(f"{' and '.join(given)} given with --no-record: nothing is "
+                                 "recorded (drop one or the other)")
         rate = _record_rate(args.record_rate, sc)
         _check_outputs({"--metrics": mjson, "--result": saved,
                         **({} if args.no_record else {"--out": rrd})}, sc.source)
@@ -267,7 +281,6 @@ def _compare(args: argparse.Namespace) -> int:
 
 def _compare_checks(sc, controllers: list[str], png: Path) -> None:
     """Before the first flight: every controller's gains and the figure's format (exit 2)."""
-    from mjquad.io import gains as gains_mod
 
     try:
         from matplotlib.backend_bases import FigureCanvasBase
@@ -276,15 +289,22 @@ def _compare_checks(sc, controllers: list[str], png: Path) -> None:
             from None
 
     for ctrl in controllers:
-        try:
-            gains_mod.load(ctrl, sc.controller.gains)
-        except gains_mod.GainsError as e:
-            raise ValueError(f"{sc.source}: controller.gains = {sc.controller.gains!r}: {e} "
-                             "(flown by each of --controllers)") from None
+        _check_scenario_gains(sc, ctrl, "flown by each of --controllers")
     formats = FigureCanvasBase.get_supported_filetypes()
     if png.suffix and png.suffix[1:].lower() not in formats:
         raise ValueError(f"--png = {png}: unknown figure format {png.suffix!r} (one of "
                          f"{', '.join('.' + f for f in sorted(formats))})")
+
+
+def _check_scenario_gains(sc, controller: str, why: str) -> None:
+    """The scenario's ``[controller] gains`` fit ``controller`` (exit 2 naming file and key)."""
+    from mjquad.io import gains as gains_mod
+
+    try:
+        gains_mod.load(controller, sc.controller.gains)
+    except gains_mod.GainsError as e:
+        raise ValueError(f"{sc.source}: controller.gains = {sc.controller.gains!r}: {e} "
+                         f"({why})") from None
 
 
 def _fit_thrust(args: argparse.Namespace) -> int:

@@ -8,7 +8,6 @@ stderr); :data:`EXIT_RUN_FAILED` the run ended early, its outputs still written.
 
 from __future__ import annotations
 
-import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -19,7 +18,10 @@ T = TypeVar("T")
 
 
 def check_writable(path: Path, flag: str) -> None:
-    """Fails before a long run, not after it, when an output cannot be written.
+    """Fails before a long run, not after it, when an output cannot be written: the file is
+    opened for writing (created, then removed again, when it does not exist yet), so a
+    folder that refuses new files (permissions, a read-only or virtual file system) is found
+    out here.
 
     Args:
         path: The output file.
@@ -28,16 +30,21 @@ def check_writable(path: Path, flag: str) -> None:
     Raises:
         ValueError: one line naming the flag, the path and why (the command exits 2).
     """
-    if path.exists() and path.is_dir():
-        raise ValueError(f"{flag} = {path}: is a directory, expected a file path")
-    if blocker := next((a for a in path.parents if a.exists() and not a.is_dir()), None):
-        raise ValueError(f"cannot write {path} ({flag}): {blocker} is a file, not a folder")
     try:
+        if path.exists() and path.is_dir():
+            raise ValueError(f"{flag} = {path}: is a directory, expected a file path")
+        if blocker := next((a for a in path.parents if a.exists() and not a.is_dir()), None):
+            raise ValueError(f"cannot write {path} ({flag}): {blocker} is a file, not a folder")
         path.parent.mkdir(parents=True, exist_ok=True)
+        if path.exists():
+            with open(path, "r+b"):  # (neither truncated nor changed)
+                pass
+        else:
+            with open(path, "xb"):
+                pass
+            path.unlink()
     except OSError as e:
         raise ValueError(f"cannot write {path} ({flag}): {e.strerror or e}") from None
-    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise ValueError(f"cannot write {path} ({flag}): permission denied")
 
 
 def write_or_fail(write: Callable[[], T], path: Path) -> T:

@@ -358,6 +358,9 @@ def load(name_or_path: str | Path, *, check_gains: bool = True) -> Scenario:
     reference); raises :class:`ScenarioError` with a one-line message."""
     path = resolve(name_or_path)
     raw = tomlfile.read(path, ScenarioError)
+    if not raw:
+        raise ScenarioError(f"{path}: empty scenario: the file has no keys (start from "
+                            "a built-in one: `mjquad scenarios` lists them)")
     sc = from_dict(raw, source=str(path), default_name=path.stem)
     try:
         file_rules(sc, raw)

@@ -158,6 +158,11 @@ def file_rules(sc: Scenario, raw: dict[str, Any]) -> None:
     """
     _reconfigure_rule(sc)
     _wind_keys_rule(sc, raw)
+    mi = sc.mission
+    if mi.waypoints_m and mi.depart_s >= sc.duration_s:
+        raise SchemaError("mission.depart_s", mi.depart_s,
+                          f"must be before duration_s = {sc.duration_s} (else the team never "
+                          "leaves for mission.waypoints_m)")
 
 
 def _wind_keys_rule(sc: Scenario, raw: dict[str, Any]) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -15,8 +16,10 @@ def read(path: Path, error: type[ValueError], what: str = "file") -> dict[str, A
         error: Exception type to raise (a ValueError subclass).
         what: Noun for a missing file ("gain file", ...).
     """
+    text = None
     try:  # utf-8-sig: a byte-order mark some editors write is not TOML, and is dropped
-        return tomllib.loads(path.read_text(encoding="utf-8-sig"))
+        text = path.read_text(encoding="utf-8-sig")
+        return tomllib.loads(text)
     except FileNotFoundError:
         raise error(f"{path}: no such {what}") from None
     except IsADirectoryError:
@@ -27,4 +30,18 @@ def read(path: Path, error: type[ValueError], what: str = "file") -> dict[str, A
     except OSError as e:
         raise error(f"{path}: cannot read: {e.strerror or e}") from None
     except tomllib.TOMLDecodeError as e:
-        raise error(f"{path}: invalid TOML: {e}") from None
+        raise error(f"{path}: invalid TOML: {e}{_quoted_line(text, e)}") from None
+
+
+def _quoted_line(text: str | None, err: tomllib.TOMLDecodeError) -> str:
+    """``: 'the offending line'`` of a parse error (it names the key and value), or ""."""
+    lineno = getattr(err, "lineno", None)  # (Python >= 3.14; before, only in the message)
+    if lineno is None and (m := re.search(r"at line (\d+), column \d+", str(err))):
+        lineno = int(m.group(1))
+    if text is None or not lineno:
+        return ""
+    lines = text.splitlines()
+    if not 1 <= lineno <= len(lines) or not lines[lineno - 1].strip():
+        return ""
+    line = lines[lineno - 1].strip()
+    return f": {line[:80] + ' ...' if len(line) > 80 else line!r}"

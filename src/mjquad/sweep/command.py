@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -60,15 +60,16 @@ def add_parser(sub: Any, controllers: tuple[str, ...]) -> None:
 
 def out_dir(path: Path) -> Path:
     """Creates the output folder ``path`` if needed; a one-line ``ValueError`` naming ``--out``
-    when it is a file, cannot be created or is not writable."""
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"--out = {path}: is a file, expected a folder")
+    when it is a file, cannot be created or refuses new files (a probe file is created in it
+    and removed)."""
     try:
+        if path.exists() and not path.is_dir():
+            raise ValueError(f"--out = {path}: is a file, expected a folder")
         path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
     except OSError as e:
-        raise ValueError(f"--out = {path}: cannot create: {e.strerror or e}") from None
-    if not os.access(path, os.W_OK):
-        raise ValueError(f"--out = {path}: permission denied")
+        raise ValueError(f"--out = {path}: cannot write there: {e.strerror or e}") from None
     return path
 
 
