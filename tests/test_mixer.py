@@ -115,3 +115,26 @@ def test_a_drone_whose_motors_are_cut_saturates_nothing(mixer):
     mixer.thrust_from_u(u, active=np.array([True, False]))
     assert mixer.saturations - before[0] == 1
     assert mixer.rotor_saturations - before[1] == rotors_outside(mixer, u[:1]) == 4
+
+
+@pytest.mark.parametrize("n", [1, 7, 100])
+def test_compiled_rotor_commands_equal_the_numpy_clip_and_count(n, mixer):
+    """RotorBank.command: the compiled clip gives numpy's bits and the same saturation count,
+    with commands inside, below and above the range, exactly at its ends, and NaN."""
+    from mjquad.physics.rotor import RotorBank
+
+    lo, hi = mixer.params.speed_range_rpm
+    rng = np.random.default_rng(n)
+    banks = [RotorBank(mixer.params, n, 0.005, compiled=c) for c in (True, False)]
+    for k in range(20):
+        cmd = rng.uniform(lo - 0.5 * (hi - lo), hi + 0.5 * (hi - lo), (n, 4))
+        if k % 4 == 0:
+            cmd = np.clip(cmd, lo, hi)  # nothing to clip
+        cmd.flat[rng.integers(0, 4 * n, 3)] = [lo, hi, hi + 1e-10]
+        if k == 7:
+            cmd[0, 0] = np.nan
+        for bank in banks:
+            bank.command(cmd.copy())
+        np.testing.assert_array_equal(banks[0].cmd_rpm, banks[1].cmd_rpm)
+        assert banks[0].speed_saturations == banks[1].speed_saturations
+    assert banks[0].speed_saturations > 0

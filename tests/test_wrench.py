@@ -87,3 +87,20 @@ def test_wrench_at_a_tilted_attitude_matches_newton_euler(fused, linear):
     a = np.exp(-physics.model.opt.timestep / p.motor_time_constant_s)
     np.testing.assert_allclose(task.rotors.speed_rpm[0], CMD_RPM + (SPEED_RPM - CMD_RPM) * a,
                                rtol=1e-12)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_logged_drag_is_the_force_applied_in_the_world_frame(fused):
+    """The log's drag_W is the body drag the step applied, rotated with the attitude it was
+    applied at (the step's start: RPY), not the attitude after the step: with the vehicle
+    turning at |w_B| ~ 2.9 rad/s the two differ by ~0.6 % of the force over one 2 ms step."""
+    env, task = make_env(air_state([[0.5, -0.3, 10.0]], rpy=[RPY], v_W=[V_W], w_B=[W_B]),
+                         effects=("body_drag",), wind=ConstantWind(
+                             float(np.linalg.norm(WIND_W)), tuple(WIND_W)),
+                         air_density=RHO, fused=fused, dt=0.002, control_dt=0.002)
+    env.step(SPEED_RPM.copy())
+    R = rotation_zyx(RPY)
+    v_B = R.T @ (V_W - WIND_W)
+    drag_W = R @ (-0.5 * RHO * np.asarray(task.params.body_drag_area_m2) * v_B * np.abs(v_B))
+    # |drag| ~ 0.5 N: round-off of the chain is ~1e-16 N.
+    np.testing.assert_allclose(task.log.freeze().drag_W[0, 0], drag_W, rtol=0, atol=1e-13)

@@ -186,6 +186,8 @@ class TeamTask(composer.Task):
         self._still_air = np.zeros((n, 3))
         self._air_still = parts.wind.still  # zeros everywhere: pass those, do not call it
         self._wrench_B = np.zeros((n, 3, 2))
+        self._drag_W = np.zeros((n, 3))  # the last body drag applied, world frame, N
+        self._drag_given = False
         self.thrust_n = np.zeros((n, 4))
 
     def before_step(self, physics, action, random_state) -> None:
@@ -256,6 +258,14 @@ class TeamTask(composer.Task):
         self.thrust_n = thrust
         if self._drag_comp is not None:
             self._drag_comp.last_force_B = self._drag_out.copy()
+            self._drag_to_world(self._drag_out)
+
+    def _drag_to_world(self, force_B: np.ndarray) -> None:
+        """Keeps the body drag just applied in the world frame, for the log: rotated with the
+        attitude it was applied at (this physics step's start), not the step's end."""
+        kernels.body_to_world(self._data.xmat, self.view.body_ids,
+                              np.ascontiguousarray(force_B, float), self._drag_W)
+        self._drag_given = True
 
     def _bind(self, physics) -> None:
         """This episode's raw MuJoCo data (its arrays are views that stay valid while the
@@ -284,12 +294,8 @@ class TeamTask(composer.Task):
         extras = parts.reference.telemetry()
         if not self._air_still:  # (still air, no drag: not given, the log's zeros)
             extras["wind_W"] = parts.wind(t, state.p_W)
-        drag = next((c for c in parts.aero if c.last_force_B is not None), None)
-        if drag is not None:
-            drag_W = np.zeros((self.n, 3))
-            kernels.body_to_world(data.xmat, self.view.body_ids,
-                                  np.ascontiguousarray(drag.last_force_B, float), drag_W)
-            extras["drag_W"] = drag_W
+        if self._drag_given:
+            extras["drag_W"] = self._drag_W  # (the log copies it)
         # The measurement of the state now: recorded with it, and the next step's controllers
         # receive this same one (MeasurementSensor.observe / measure).
         seen = parts.sensors.observe(state, self.rotors.speed_rpm)
@@ -351,6 +357,11 @@ class TeamTask(composer.Task):
         data.xfrc_applied[view.body_ids] = np.matmul(R, wrench_B).transpose(0, 2, 1).reshape(
             self.n, 6)
         self.thrust_n = thrust
+        drag = next((c for c in self.parts.aero if c.last_force_B is not None), None)
+        if drag is not None:
+            if self._bound_rotors is not self.rotors:
+                self._bind(physics)
+            self._drag_to_world(drag.last_force_B)
 
     def measurement(self, physics) -> Measurement:
         """What the controllers would see now (the measurement the next control step uses:

@@ -139,6 +139,7 @@ class TrajectoryLog:
         self._full: list[dict[str, np.ndarray]] = []
         #: Fields not stored while every sample has had their default (see the class doc).
         self._lazy = {*_TRUTH_OF, *_ZERO_UNLESS_GIVEN}
+        self._split_lazy()
         self._block = self._new_block()
         self._k = 0  # rows used in the current block
 
@@ -156,18 +157,29 @@ class TrajectoryLog:
         drag_W and the :data:`ESTIMATES` (each defaults to the truth)."""
         b, k = self._next_row()
         lazy = self._lazy
-        if lazy:
+        if lazy:  # a lazy field given a value of its own is stored from now on
             given = extras or {}
-            for key in [key for key in lazy if not _is_default(key, state, given)]:
+            changed = [key for key in self._lazy_zeros if key in given]
+            for key, src in self._lazy_truth:
+                truth = getattr(state, src)
+                if given.get(key, truth) is not truth:
+                    changed.append(key)
+            for key in changed:
                 self._store(key)
         write_sample(b, k, t_s, state, ref, u, rotors, thrust_n, active, z_meas_m, extras,
                      lazy)
         self._k = k + 1
 
+    def _split_lazy(self) -> None:
+        """The lazy fields by kind: (field, truth field) pairs, and zeros unless given."""
+        self._lazy_truth = tuple((k, v) for k, v in _TRUTH_OF.items() if k in self._lazy)
+        self._lazy_zeros = tuple(k for k in _ZERO_UNLESS_GIVEN if k in self._lazy)
+
     def _store(self, key: str) -> None:
         """Stores ``key`` from now on: in the current block (its rows so far filled with their
         default) and in every new block."""
         self._lazy.discard(key)
+        self._split_lazy()
         shape, dtype = self._layout[key]
         a = np.empty((self._rows, *shape), dtype=dtype)
         a[:self._k] = _default_rows(key, self._block, self._k)
@@ -208,14 +220,6 @@ class TrajectoryLog:
         return Trajectory(**self._stacked())
 
 
-def _is_default(key: str, state: TeamState, extras: dict) -> bool:
-    """Whether this sample's ``key`` is its default (see :class:`TrajectoryLog`)."""
-    if key in _TRUTH_OF:
-        truth = getattr(state, _TRUTH_OF[key])
-        return extras.get(key, truth) is truth
-    return key not in extras
-
-
 def _default_rows(key: str, block: dict[str, np.ndarray], rows: int) -> np.ndarray:
     """The first ``rows`` rows of a field that has had its default so far in ``block`` (all
     lazy fields are (N, 3) per sample, as p_W)."""
@@ -244,6 +248,7 @@ class FieldLog(TrajectoryLog):
         super().__init__(n_drones)
         self._layout = {k: self._layout[k] for k in self.fields}
         self._lazy = set()  # (it writes every kept field)
+        self._split_lazy()
         self._block = self._new_block()
 
     def append(self, t_s: float, state: TeamState, ref: Reference, u: np.ndarray,

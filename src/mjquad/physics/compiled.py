@@ -168,6 +168,23 @@ def euler_zyx_and_rates(q_WB: np.ndarray, w_B: np.ndarray) -> tuple[np.ndarray, 
     return rpy, rates
 
 
+# ------------------------------------------------------------------------------------ rotors
+
+@kernel(R2, F8, F8, W2)
+def clip_commands(cmd, lo, hi, out):
+    """:meth:`mjquad.physics.rotor.RotorBank.command` for the team: ``out = np.clip(cmd, lo,
+    hi)`` (NaN stays NaN); returns how many commands the clip moved by more than 1e-9."""
+    moved = 0
+    for i in range(cmd.shape[0]):
+        for r in range(cmd.shape[1]):
+            x = cmd[i, r]
+            c = clip(x, lo, hi)
+            if abs(c - x) > 1e-9:
+                moved += 1
+            out[i, r] = c
+    return moved
+
+
 # ------------------------------------------------------------------------------------ mixer
 
 @numba.njit(**JIT_OPTIONS)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mjquad.physics import compiled as compiled_kernels
 from mjquad.physics import thrust as thrust_poly
 from mjquad.physics.vehicle import ROTORS, VehicleParams
 
@@ -16,6 +17,14 @@ class RotorBank:
     step: ``w <- w_cmd + (w - w_cmd) * exp(-dt / tau)``. Commands are clipped to the measured
     speed range and every clipped command is counted, never silently extrapolated.
 
+    Args:
+        params: Vehicle parameters.
+        n_drones: Team size N.
+        physics_timestep_s: The step the lag is discretised over, s.
+        compiled: :meth:`command` clips in one compiled call
+            (:func:`mjquad.physics.compiled.clip_commands`, loaded here); False for the numpy
+            reference (the same numbers and count).
+
     Attributes:
         speed_rpm: Actual rotor speeds, shape (N, 4), RPM.
         cmd_rpm: Commands in force after clipping, shape (N, 4), RPM.
@@ -23,9 +32,13 @@ class RotorBank:
         thrust_saturations: Rotor thrusts clipped to the actuator's ctrl range.
     """
 
-    def __init__(self, params: VehicleParams, n_drones: int, physics_timestep_s: float) -> None:
+    def __init__(self, params: VehicleParams, n_drones: int, physics_timestep_s: float, *,
+                 compiled: bool = True) -> None:
         self.params = params
-        self.lo_rpm, self.hi_rpm = params.speed_range_rpm
+        self.compiled = bool(compiled)
+        if self.compiled:
+            compiled_kernels.warm_up()
+        self.lo_rpm, self.hi_rpm = map(float, params.speed_range_rpm)
         self.alpha = float(np.exp(-physics_timestep_s / params.motor_time_constant_s))
         self.speed_rpm = np.zeros((n_drones, ROTORS))
         self.cmd_rpm = np.zeros((n_drones, ROTORS))
@@ -41,6 +54,11 @@ class RotorBank:
 
     def command(self, cmd_rpm: np.ndarray) -> None:
         """Sets new speed commands (N, 4) RPM, clipping to the measured range and counting."""
+        if (self.compiled and isinstance(cmd_rpm, np.ndarray) and cmd_rpm.dtype == np.float64
+                and cmd_rpm.shape == self.cmd_rpm.shape):
+            self.speed_saturations += compiled_kernels.clip_commands(
+                cmd_rpm, self.lo_rpm, self.hi_rpm, self.cmd_rpm)
+            return
         if cmd_rpm.min() >= self.lo_rpm and cmd_rpm.max() <= self.hi_rpm:  # nothing to clip
             self.cmd_rpm[:] = cmd_rpm
             return
