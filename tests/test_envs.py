@@ -88,7 +88,7 @@ def test_unknown_scenario_and_bad_options_fail_in_one_line():
             MjquadEnv("hover", **kwargs)
     env = MjquadEnv("hover", duration_s=0.1)
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="takes 1 x 4"):
+    with pytest.raises(ValueError, match=r"action must have shape \(1, 4\) or \(4,\), got \(5,\)"):
         env.world.step(np.zeros(5))
 
 

@@ -181,16 +181,21 @@ def test_formation_terms_measure_the_ideal_slots():
 
 
 def test_separation_term_flags_drones_too_close():
-    # The loader refuses slots closer than it can fly safely, so the too-close team is made
-    # from a valid one by replacing its offsets (a state the reward must still score).
+    # The loader (and a build) refuses slots closer than it can fly safely, so the too-close
+    # team is a valid one whose drone 1 is then moved 1.5 m from drone 0 (a state the
+    # reward must still score).
     raw = tomllib.loads((scenario_dir() / "free.toml").read_text())
     raw["team"] = {"size": 3, "formation": "custom", "offsets_m": [[0, 0], [0, 5], [0, 20]]}
     raw["safety"]["min_separation_m"] = 2.0
     sc = scenario.from_dict(raw, source="close.toml")
-    sc = dataclasses.replace(sc, team=dataclasses.replace(
-        sc.team, offsets_m=((0.0, 0.0, 0.0), (0.0, 1.5, 0.0), (0.0, 20.0, 0.0))))
     w = World(sc, action="u", start="air", duration_s=0.1)
     w.reset(0)
+    physics = w.env.physics
+    state = w.task.view.state(physics)
+    p_W = state.p_W.copy()
+    p_W[1] = p_W[0] + (p_W[1] - p_W[0]) * 1.5 / np.linalg.norm(p_W[1] - p_W[0])
+    w.task.view.set_state(physics, dataclasses.replace(state, p_W=p_W))
+    physics.forward()
     out = w.step(np.tile(_hover_u(w.params), (3, 1)))
     assert list(out.terms["separation"]) == [-1.0, -1.0, 0.0]
 

@@ -1,5 +1,5 @@
 """The code's shape: no access to another object's private attributes, and imports that only
-go down the layers (shared types <- physics <- control / team <- io <- task <- sim <- cli)."""
+go down the layers (shared types and checks <- physics <- control / team <- io <- task <- sim <- cli)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "src" / "mjquad"
-SHARED = {"mjquad", "mjquad.state", "mjquad.resources"}
+SHARED = {"mjquad", "mjquad.state", "mjquad.resources", "mjquad.validate"}
 
 #: What each layer may import besides the shared modules and itself.
 ALLOWED = {

@@ -89,17 +89,33 @@ class Episode:
         """Raises ValueError if the episode does not fit a team of ``n_drones``."""
         s = self.initial_state
         for name in ("p_W", "q_WB", "v_W", "w_B"):
-            shape = np.shape(getattr(s, name))
+            value = getattr(s, name)
+            shape = np.shape(value)
             width = 4 if name == "q_WB" else 3
-            if shape != (n_drones, width):
-                raise ValueError(f"initial_state.{name} must have shape ({n_drones}, {width}), "
-                                 f"got {shape}")
+            if not isinstance(value, np.ndarray) or shape != (n_drones, width):
+                raise ValueError(f"initial_state.{name} must be an array of shape ({n_drones}, "
+                                 f"{width}), got {type(value).__name__} of shape {shape}")
+            if not np.issubdtype(value.dtype, np.number) or not np.isfinite(value).all():
+                raise ValueError(f"initial_state.{name} must be finite numbers, got "
+                                 f"{value.tolist()!r:.80}")
+        norms = np.linalg.norm(s.q_WB, axis=1)
+        if np.any(norms < 1e-9):
+            raise ValueError(f"initial_state.q_WB of drone(s) "
+                             f"{np.flatnonzero(norms < 1e-9).tolist()} is zero: not a rotation")
+        seed = self.seed
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) \
+                or not 0 <= seed <= 2**32 - 1:
+            raise ValueError(f"seed = {seed!r}: must be an integer in 0 .. 4294967295 "
+                             "(2**32 - 1)")
         for drone, at in self.failures:
             if not 0 <= drone < n_drones:
                 raise ValueError(f"failure of drone {drone}: the team has {n_drones} drones")
-            if at < 0:
+            if not at >= 0:  # (NaN too)
                 raise ValueError(f"failure of drone {drone} at {at} s: must be >= 0")
         rpm = self.initial_rotor_rpm
         if isinstance(rpm, str) and rpm != "hover":
             raise ValueError(f"initial_rotor_rpm must be a speed in RPM or 'hover', got {rpm!r}")
+        if not isinstance(rpm, str) and not (isinstance(rpm, int | float) and 0 <= rpm < np.inf):
+            raise ValueError(f"initial_rotor_rpm = {rpm!r}: must be a finite speed >= 0 RPM "
+                             "or 'hover'")
 

@@ -37,6 +37,7 @@ from mjquad.factories import (  # noqa: F401  (re-exported: sim.make_controller 
 )
 from mjquad.io import gains as gains_mod
 from mjquad.io import metrics as metrics_mod
+from mjquad.io import scenario_check
 from mjquad.io import stream as stream_mod
 from mjquad.io.result import Result, Route
 from mjquad.io.scenario import Scenario, ScenarioError
@@ -225,9 +226,10 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
     Raises:
         ScenarioError: for an obstacle covering a start; GainsError for a bad gain file.
     """
+    sc = scenario_check.check(sc)  # (a Scenario changed in code: its values checked here)
     kind = controller or sc.controller.type
     gains_obj = gains_mod.load(kind, gains or sc.controller.gains)  # validate first
-    seed = sc.seed if seed is None else seed
+    seed = sc.seed if seed is None else scenario_check.check_seed(seed)
     arena = TeamArena(n_drones=sc.team.size, physics_timestep_s=sc.physics.timestep_s,
                       obstacles=sc.obstacles, integrator=sc.physics.integrator,
                       linear_transmission=linear_transmission)
@@ -285,7 +287,7 @@ def reseed(b: Built, seed: int) -> Built:
         A Built that shares ``b``'s live objects (``b`` itself is then stale: its episode
         names the old seed).
     """
-    episode = dataclasses.replace(b.episode, seed=int(seed))
+    episode = dataclasses.replace(b.episode, seed=scenario_check.check_seed(seed))
     b.task.set_episode(episode=episode)
     return dataclasses.replace(b, episode=episode)
 

@@ -44,6 +44,7 @@ from mjquad.control.base import (
     CompiledLaw,
     Controller,
     as_float,
+    check_numbers,
     collective_thrust,
     desired_attitude,
     gain_rows,
@@ -84,6 +85,7 @@ class BacksteppingGains:
     reference_filter_radps: tuple[float, float, float] = (6.0, 6.0, 20.0)
 
     def __post_init__(self) -> None:
+        check_numbers(self, "backstepping")
         if self.variant not in VARIANTS:
             raise ValueError(f"backstepping variant must be one of {VARIANTS}, "
                              f"got {self.variant!r}")

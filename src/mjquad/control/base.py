@@ -83,10 +83,36 @@ def gain_rows(gains, cls: type, same: str) -> list:
     Raises:
         ValueError: if the rows disagree on ``same`` (e.g. the PID reading).
     """
-    rows = [gains] if isinstance(gains, cls) else list(gains)
-    if not rows or len({getattr(g, same) for g in rows}) != 1:
+    if isinstance(gains, cls):
+        return [gains]
+    if isinstance(gains, str | bytes) or not hasattr(gains, "__iter__"):
+        raise TypeError(f"gains must be a {cls.__name__} or a sequence of them (one per "
+                        f"drone), got {type(gains).__name__} {gains!r:.60}")
+    rows = list(gains)
+    wrong = [type(g).__name__ for g in rows if not isinstance(g, cls)]
+    if wrong or not rows:
+        raise TypeError(f"gains must be {cls.__name__} rows, got "
+                        f"{wrong or 'an empty sequence'}")
+    if len({getattr(g, same) for g in rows}) != 1:
         raise ValueError(f"batched {cls.__name__} rows must share one {same}")
     return rows
+
+
+def check_numbers(gains, who: str) -> None:
+    """Every numeric field of a gain set (a number or a tuple of numbers) is finite.
+
+    Raises:
+        ValueError: naming ``who``, the field and its value (NaN would pass every range
+            check that follows: all its comparisons are false).
+    """
+    for f in dataclasses.fields(gains):
+        v = getattr(gains, f.name)
+        if f.type in (str, "str"):
+            continue  # (a reading or variant name, checked by the caller)
+        values = v if isinstance(v, tuple | list) else (v,)
+        if not all(isinstance(x, int | float | np.integer | np.floating)
+                   and not isinstance(x, bool) and np.isfinite(x) for x in values):
+            raise ValueError(f"{who} {f.name} must be finite numbers, got {v!r}")
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ from mjquad.control.base import (
     CompiledLaw,
     Controller,
     as_float,
+    check_numbers,
     collective_thrust,
     desired_attitude,
     gain_rows,
@@ -71,6 +72,7 @@ class PIDGains:
     int_band_m: float = 0.5
 
     def __post_init__(self) -> None:
+        check_numbers(self, "pid")
         if self.reading not in READINGS:
             raise ValueError(f"pid reading must be one of {READINGS}, got {self.reading!r}")
         for name in ("K", "W"):

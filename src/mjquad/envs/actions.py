@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mjquad import validate
 from mjquad.control.base import Controller, wrap_angle
 from mjquad.physics import thrust as thrust_poly
 from mjquad.physics.mixer import Mixer
@@ -64,6 +65,29 @@ class ActionMode:
         return np.clip(np.asarray(x, dtype=float), self.low, self.high)
 
 
+def as_action(action, shapes: tuple[tuple[int, ...], ...], who: str = "action") -> np.ndarray:
+    """``action`` as a float array of the first of ``shapes``, checked: real numbers, one of
+    ``shapes`` exactly (no broadcasting, no silent reshape of another layout), all finite.
+
+    Raises:
+        ValueError: naming ``who``, the shape or the non-finite entries.
+    """
+    try:
+        a = np.asarray(action)
+    except Exception as e:  # (ragged lists and the like)
+        raise ValueError(f"{who} must be an array of numbers, got {action!r:.60}: {e}") from None
+    if a.dtype.kind not in "biuf":
+        raise ValueError(f"{who} must be real numbers, got dtype {a.dtype} ({action!r:.60})")
+    if a.shape not in shapes:
+        raise ValueError(f"{who} must have shape {' or '.join(map(str, shapes))}, got "
+                         f"{a.shape}")
+    a = a.astype(float).reshape(shapes[0])
+    if not np.isfinite(a).all():
+        bad = np.argwhere(~np.isfinite(a)).tolist()
+        raise ValueError(f"{who} must be finite numbers: not at {bad[:8]}")
+    return a
+
+
 def moment_limits_nm(mixer: Mixer, params: VehicleParams) -> np.ndarray:
     """Largest |U2|, |U3|, |U4| [N m] the mixer gives about one axis alone at hover thrust."""
     hover = mixer.inverse[:, 0] * params.mass_kg * params.gravity_mps2  # (4,) rotor thrusts
@@ -95,8 +119,8 @@ def make_mode(name: str, params: VehicleParams, *,
         m = moment_limits_nm(mixer, params)
         return ActionMode(name, np.array([u1[0], *-m]), np.array([u1[1], *m]),
                           ("U1 [N]", "U2 [N m]", "U3 [N m]", "U4 [N m]"))
-    rates = np.asarray(max_rate_radps, dtype=float)
-    if rates.shape != (3,) or not np.all(rates > 0):
+    rates = validate.vector("max_rate_radps", max_rate_radps, 3)
+    if not np.all(rates > 0):
         raise ValueError(f"max_rate_radps = {list(np.ravel(rates))}: must be three rates > 0")
     return ActionMode(name, np.array([u1[0], *-rates]), np.array([u1[1], *rates]),
                       ("U1 [N]", "p [rad/s]", "q [rad/s]", "r [rad/s]"))
@@ -174,10 +198,8 @@ class RateLoop:
 
     def __init__(self, params: VehicleParams, *, bandwidth_radps: float = 10.0,
                  damping: float = 0.7, rotor_inertia: bool = True) -> None:
-        if not bandwidth_radps > 0:
-            raise ValueError(f"rate bandwidth_radps must be > 0, got {bandwidth_radps!r}")
-        if not damping > 0:
-            raise ValueError(f"rate damping must be > 0, got {damping!r}")
+        bandwidth_radps = validate.number("rate bandwidth_radps", bandwidth_radps, above=0.0)
+        damping = validate.number("rate damping", damping, above=0.0)
         self.params = params
         self.mixer = Mixer(params)
         tau = params.motor_time_constant_s

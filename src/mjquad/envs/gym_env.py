@@ -30,6 +30,7 @@ import numpy as np
 from gymnasium import spaces
 
 from mjquad.envs import render as render_mod
+from mjquad.envs.actions import as_action
 from mjquad.envs.world import StepOutcome, World
 from mjquad.io.scenario import Scenario
 
@@ -69,12 +70,19 @@ class MjquadEnv(gym.Env):
                  **world_kwargs: Any) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode = {render_mode!r}: must be None or 'rgb_array'")
+        if not isinstance(normalize_actions, bool):
+            raise TypeError(f"normalize_actions = {normalize_actions!r}: must be True or False")
         if render_mode == "rgb_array":
             render_mod.gl_context_class()  # fail here, in one line, not at the first frame
         self.world = World(scenario, action=action, reward=reward, start=start,
                            duration_s=duration_s, record=record, **world_kwargs)
         self.render_mode = render_mode
-        self.render_size = (int(render_size[0]), int(render_size[1]))
+        size = render_size if isinstance(render_size, tuple | list) else ()
+        if len(size) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0
+                                     for v in size):
+            raise ValueError(f"render_size = {render_size!r}: must be (width, height), two "
+                             "integers > 0 pixels")
+        self.render_size = (int(size[0]), int(size[1]))
         self.metadata = {**self.metadata,
                          "render_fps": int(round(1.0 / self.world.control_dt_s))}
         self.normalize_actions = normalize_actions
@@ -120,7 +128,8 @@ class MjquadEnv(gym.Env):
 
     def physical_action(self, action: np.ndarray) -> np.ndarray:
         """An action of this env's space -> (N, 4) in the mode's physical units."""
-        a = np.asarray(action, dtype=float).reshape(self.world.n, 4)
+        n = self.world.n
+        a = as_action(action, ((n * 4,), (n, 4)), "action").reshape(n, 4)
         return self.world.mode.to_physical(a) if self.normalize_actions else a
 
     def _info(self, out: StepOutcome | None) -> dict[str, Any]:

@@ -24,6 +24,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from mjquad.envs import render as render_mod
+from mjquad.envs.actions import as_action
 from mjquad.envs.observations import FIELDS
 from mjquad.envs.radio import AgentRadio
 from mjquad.envs.world import World
@@ -56,6 +57,8 @@ class MjquadParallelEnv(ParallelEnv):
                  **world_kwargs: Any) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode = {render_mode!r}: must be None or 'rgb_array'")
+        if not isinstance(normalize_actions, bool):
+            raise TypeError(f"normalize_actions = {normalize_actions!r}: must be True or False")
         if render_mode == "rgb_array":
             render_mod.gl_context_class()
         self.world = w = World(scenario, action=action, reward=reward, start=start,
@@ -116,11 +119,18 @@ class MjquadParallelEnv(ParallelEnv):
         w = self.world
         if not self.agents:
             raise RuntimeError("every agent is done: call reset() first")
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict of agent name -> action, got "
+                             f"{type(actions).__name__}")
+        unknown = [k for k in actions if k not in self.possible_agents]
+        if unknown:  # (an action for an agent already done is ignored, as PettingZoo does)
+            raise ValueError(f"actions for unknown agent(s) {unknown!r} (agents: "
+                             f"{self.possible_agents})")
         a = np.zeros((w.n, 4))
         for agent in self.agents:
             if agent not in actions:
                 raise ValueError(f"no action for live agent {agent!r}")
-            a[self._index(agent)] = np.asarray(actions[agent], dtype=float).reshape(4)
+            a[self._index(agent)] = as_action(actions[agent], ((4,),), f"action of {agent!r}")
         a = w.mode.to_physical(a) if self.normalize_actions else a
         out = w.step(a)
         m = w.measurement

@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 from dm_control.rl import control
 
-from mjquad import sim
+from mjquad import sim, validate
 from mjquad.envs import actions as actions_mod
+from mjquad.envs.actions import as_action
 from mjquad.envs.observations import (
     OWN_DIM,
     ObservedSensors,
@@ -82,11 +83,16 @@ def load_scenario(scenario: Scenario | str | Path, duration_s: float | None = No
         ScenarioError: for an unknown name or a bad file (one line naming file, key, value).
         ValueError: for a non-positive ``duration_s``.
     """
+    if not isinstance(scenario, Scenario | str | Path):
+        raise TypeError(f"scenario must be a Scenario, a built-in name or a TOML path, got "
+                        f"{type(scenario).__name__} {scenario!r:.60}")
     sc = scenario if isinstance(scenario, Scenario) else scenario_mod.load(scenario)
     if duration_s is not None:
-        if not duration_s > 0:
-            raise ValueError(f"duration_s = {duration_s!r}: must be > 0")
-        sc = dataclasses.replace(sc, duration_s=float(duration_s))
+        duration_s = validate.number("duration_s", duration_s, above=0.0)
+        if duration_s > scenario_mod.MAX_DURATION_S:
+            raise ValueError(f"duration_s = {duration_s!r}: must be <= "
+                             f"{scenario_mod.MAX_DURATION_S:.0f} s (one day of simulated time)")
+        sc = dataclasses.replace(sc, duration_s=duration_s)
     return sc
 
 
@@ -116,6 +122,8 @@ class World:
                  rate_bandwidth_radps: float = 10.0,
                  max_rate_radps: tuple[float, float, float] = actions_mod.MAX_RATE_RADPS
                  ) -> None:
+        if not isinstance(record, bool):
+            raise TypeError(f"record = {record!r}: must be True or False")
         if start not in STARTS:
             raise ValueError(f"start = {start!r}: must be one of {', '.join(STARTS)}")
         if action not in actions_mod.ACTION_MODES:  # before the (slower) build
@@ -226,10 +234,7 @@ class World:
         """
         if self.done:
             raise RuntimeError(f"the episode has ended ({self.status}): call reset() first")
-        a = np.asarray(action, dtype=float)
-        if a.size != self.n * 4:
-            raise ValueError(f"action has {a.size} values; this world takes {self.n} x 4")
-        a = self.mode.clip(a.reshape(self.n, 4))
+        a = self.mode.clip(as_action(action, ((self.n, 4), (self.n * 4,))))
         before = self.task.active.copy()
         env_action = a.ravel()
         if self.controller is not None:

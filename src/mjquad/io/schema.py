@@ -365,3 +365,31 @@ def _coerce(tp: Any, value: Any, pad: bool = False) -> Any:
             return tuple(_coerce(args[0], v, pad) for v in value)
         return tuple(_coerce(a, v, pad) for a, v in zip(args, value, strict=True))
     return value
+
+
+def dump(obj: Any) -> dict[str, Any]:
+    """The TOML-like document of a schema instance (the inverse of :func:`load`): tuples and
+    arrays as lists, numpy scalars as Python numbers, nested tables and arrays of tables as
+    dicts and lists; :func:`load` of it validates every value an instance was given in
+    code (``dataclasses.replace`` bypasses the checks)."""
+    out: dict[str, Any] = {}
+    for k in keys(type(obj)):
+        value = getattr(obj, k.name)
+        if k.kind == "table":
+            out[k.name] = dump(value) if dataclasses.is_dataclass(value) else value
+        elif k.kind == "tables":
+            out[k.name] = ([{f.name: _plain(getattr(t, f.name))
+                             for f in dataclasses.fields(k.item)} for t in value]
+                           if isinstance(value, tuple | list) else value)
+        else:
+            out[k.name] = _plain(value)
+    return out
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as TOML's types: tuples and arrays as lists, numpy scalars as numbers."""
+    if hasattr(value, "tolist"):  # a numpy array or scalar
+        value = value.tolist()
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value

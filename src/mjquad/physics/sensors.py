@@ -34,6 +34,7 @@ from collections import deque
 
 import numpy as np
 
+from mjquad import validate
 from mjquad.physics import compiled as compiled_kernels
 from mjquad.physics.estimation import AxisKalman, GyroAttitude, rotate
 from mjquad.physics.rotations import euler_rates, euler_zyx
@@ -127,23 +128,19 @@ class SensorSuite(MeasurementSensor):
                  gnss_latency_steps: int = 0, accel_noise_std_mps2: float = 0.0,
                  accel_bias_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  gravity_W: tuple[float, float, float] | None = None) -> None:
-        for name, v, lo in (("altitude_noise_std_m", altitude_noise_std_m, 0),
-                            ("gyro_noise_std_radps", gyro_noise_std_radps, 0),
-                            ("gnss_noise_std_m", gnss_noise_std_m, 0),
-                            ("accel_noise_std_mps2", accel_noise_std_mps2, 0),
-                            ("gnss_latency_steps", gnss_latency_steps, 0),
-                            ("gnss_period_steps", gnss_period_steps, 1)):
-            if not v >= lo:
-                raise ValueError(f"sensor {name} must be >= {lo}, got {v!r}")
         self.n = 0
-        self.dt = float(control_dt_s)
-        self.sigma_z = float(altitude_noise_std_m)
-        self.sigma_g = float(gyro_noise_std_radps)
-        self.bias = np.asarray(gyro_bias_radps, dtype=float)
-        self.sigma_xy = float(gnss_noise_std_m)
-        self.period, self.latency = int(gnss_period_steps), int(gnss_latency_steps)
-        self.sigma_a = float(accel_noise_std_mps2)
-        self.bias_a = np.asarray(accel_bias_mps2, dtype=float)
+        self.dt = validate.number("sensor control_dt_s", control_dt_s, above=0.0)
+        self.sigma_z = validate.number("sensor altitude_noise_std_m", altitude_noise_std_m,
+                                       lo=0.0)
+        self.sigma_g = validate.number("sensor gyro_noise_std_radps", gyro_noise_std_radps,
+                                       lo=0.0)
+        self.bias = validate.vector("sensor gyro_bias_radps", gyro_bias_radps, 3)
+        self.sigma_xy = validate.number("sensor gnss_noise_std_m", gnss_noise_std_m, lo=0.0)
+        self.period = validate.integer("sensor gnss_period_steps", gnss_period_steps, lo=1)
+        self.latency = validate.integer("sensor gnss_latency_steps", gnss_latency_steps, lo=0)
+        self.sigma_a = validate.number("sensor accel_noise_std_mps2", accel_noise_std_mps2,
+                                       lo=0.0)
+        self.bias_a = validate.vector("sensor accel_bias_mps2", accel_bias_mps2, 3)
         accel_perfect = self.sigma_a == 0 and not np.any(self.bias_a)
         #: Which channels are estimated (the others return the truth).
         self.integrate = self.sigma_g > 0 or bool(np.any(self.bias != 0))
@@ -152,7 +149,8 @@ class SensorSuite(MeasurementSensor):
         self.est_z = not (accel_perfect and self.sigma_z == 0)
         if (self.est_xy or self.est_z) and gravity_W is None:
             raise ValueError("the accelerometer needs the world's gravity_W")
-        self.g_W = None if gravity_W is None else np.asarray(gravity_W, dtype=float)
+        self.g_W = None if gravity_W is None else validate.vector("sensor gravity_W",
+                                                                  gravity_W, 3)
         self.attitude = GyroAttitude(self.dt)
         self.horizontal: AxisKalman | None = None
         self.vertical: AxisKalman | None = None

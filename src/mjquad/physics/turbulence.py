@@ -60,7 +60,8 @@ import math
 import numpy as np
 from scipy import linalg
 
-from mjquad.physics.wind import WindField
+from mjquad import validate
+from mjquad.physics.wind import WindField, wind_velocity
 
 FT_M = 0.3048  #: one foot, m
 KT_MPS = 1852.0 / 3600.0  #: one knot, m/s
@@ -176,12 +177,20 @@ class DrydenTurbulence(WindField):
         """
         if not speed_mps > 0:
             raise ValueError(f"turbulence needs a mean wind speed > 0, got {speed_mps!r}")
+        wind_velocity(speed_mps, direction)  # (checks both)
         d = np.asarray(direction, dtype=float)
         self.e_W = d / np.linalg.norm(d)
         self.speed_mps = float(speed_mps)
         self.mean_W = self.speed_mps * self.e_W
-        sigma, self.L_m = low_altitude_scales(height_m, speed_mps if w20_mps is None else w20_mps)
-        over = np.asarray(sigma_mps, dtype=float)
+        height_m = validate.number("turbulence height_m", height_m)
+        w20 = validate.number("turbulence w20_mps", speed_mps if w20_mps is None else w20_mps,
+                              lo=0.0)
+        control_dt_s = validate.number("turbulence control_dt_s", control_dt_s, above=0.0)
+        sigma, self.L_m = low_altitude_scales(height_m, w20)
+        over = validate.vector("turbulence sigma_mps", sigma_mps, 3)
+        if np.any(over < 0):
+            raise ValueError(f"turbulence sigma_mps must be >= 0 (0 keeps the handbook's), "
+                             f"got {sigma_mps!r}")
         self.sigma_mps = np.where(over > 0, over, sigma)
         horiz = np.array([d[0], d[1], 0.0])
         u = (horiz / np.linalg.norm(horiz) if np.linalg.norm(horiz) > 1e-9

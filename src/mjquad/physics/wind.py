@@ -9,6 +9,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from mjquad import validate
+
 
 class WindField:
     """Role: the air velocity at each drone, world frame. The defaults are still air.
@@ -44,12 +46,22 @@ class StillAir(WindField):
     """No wind."""
 
 
+def wind_velocity(speed_mps: float, direction) -> np.ndarray:
+    """``speed_mps`` (finite, >= 0) along the unit vector of ``direction`` (three finite
+    numbers, not all zero), (3,) m/s; a ValueError names the bad argument."""
+    speed = validate.number("wind speed_mps", speed_mps, lo=0.0)
+    d = validate.vector("wind direction", direction, 3, nonzero=True)
+    norm = np.linalg.norm(d)
+    if not norm > 0 or not np.isfinite(speed * d / norm).all():
+        raise ValueError(f"wind direction {direction!r} is too short to give a direction")
+    return speed * d / norm
+
+
 class ConstantWind(WindField):
     """Steady wind ``speed_mps`` along ``direction`` (world frame)."""
 
     def __init__(self, speed_mps: float, direction: tuple[float, float, float]) -> None:
-        d = np.asarray(direction, dtype=float)
-        self.v_W = speed_mps * d / np.linalg.norm(d)
+        self.v_W = wind_velocity(speed_mps, direction)
 
     def __call__(self, t_s: float, p_W: np.ndarray) -> np.ndarray:
         return np.broadcast_to(self.v_W, p_W.shape)
@@ -64,10 +76,10 @@ class GustWind(WindField):
 
     def __init__(self, speed_mps: float, direction: tuple[float, float, float], *,
                  period_s: float, duration_s: float) -> None:
-        if not 0 < duration_s <= period_s:
+        period_s = validate.number("gust period_s", period_s, above=0.0)
+        if not (validate.number("gust duration_s", duration_s, above=0.0) <= period_s):
             raise ValueError(f"gust duration_s must be in (0, period_s], got {duration_s!r}")
-        d = np.asarray(direction, dtype=float)
-        self.v_W = speed_mps * d / np.linalg.norm(d)
+        self.v_W = wind_velocity(speed_mps, direction)
         self.period_s = period_s
         self.duration_s = duration_s
 

@@ -32,10 +32,12 @@ def slots(shape: str, n: int, spacing_m: float,
     Raises:
         FormationError: naming the shape and the size it cannot hold.
     """
-    if n < 1:
-        raise FormationError(f"formation needs at least one drone, got {n}")
-    if not spacing_m > 0:
-        raise FormationError(f"formation spacing_m must be > 0, got {spacing_m!r}")
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise FormationError(f"formation needs an integer number of drones >= 1, got {n!r}")
+    if isinstance(spacing_m, bool) or not isinstance(spacing_m, int | float | np.number) \
+            or not 0 < spacing_m < np.inf:
+        raise FormationError(f"formation spacing_m must be a finite number > 0, got "
+                             f"{spacing_m!r}")
     s = float(spacing_m)
     k = np.arange(1, n)
     side = np.where(k % 2 == 1, 1.0, -1.0)  # left, right, left, ...
@@ -64,6 +66,9 @@ def slots(shape: str, n: int, spacing_m: float,
             got = 0 if custom_m is None else len(custom_m)
             raise FormationError(f"formation 'custom' needs {n} offsets, got {got}")
         out = np.asarray(custom_m, dtype=float).copy()
+        if out.shape != (n, 3) or not np.isfinite(out).all():
+            raise FormationError(f"formation 'custom' needs {n} finite (x, y, z) offsets, got "
+                                 f"shape {out.shape}: {out.tolist()!r:.60}")
         out -= out[0]
     else:
         raise FormationError(f"unknown formation {shape!r} (known: {', '.join(SHAPES)})")
@@ -116,7 +121,17 @@ def assign(positions_W: np.ndarray, slots_W: np.ndarray) -> np.ndarray:
     Args:
         positions_W: Drones to place, (m, 3).
         slots_W: Free slots, (k, 3), k >= m.
+
+    Raises:
+        ValueError: for fewer slots than drones, or arrays that are not (m, 3) and (k, 3).
     """
+    positions_W, slots_W = np.asarray(positions_W, float), np.asarray(slots_W, float)
+    if positions_W.ndim != 2 or slots_W.ndim != 2 or positions_W.shape[1:] != slots_W.shape[1:]:
+        raise ValueError(f"assign needs positions (m, 3) and slots (k, 3), got "
+                         f"{positions_W.shape} and {slots_W.shape}")
+    if len(slots_W) < len(positions_W):
+        raise ValueError(f"assign needs at least as many slots as drones: {len(slots_W)} "
+                         f"slots for {len(positions_W)} drones")
     cost = ((positions_W[:, None, :] - slots_W[None, :, :]) ** 2).sum(axis=-1)
     rows, cols = linear_sum_assignment(cost)
     out = np.empty(len(positions_W), dtype=int)

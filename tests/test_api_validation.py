@@ -1,0 +1,212 @@
+"""The Python API refuses bad arguments where they are given, with a message naming the
+argument and its value: a Scenario changed in code, seeds, an episode's start, and the
+learning environments' actions (NaN actions are refused, not flown)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mjquad import sim
+from mjquad.io import scenario, scenario_check
+from mjquad.io.scenario import ScenarioError
+from mjquad.io.schema import dump
+
+
+@pytest.fixture(scope="module")
+def hover():
+    return dataclasses.replace(scenario.load("hover"), duration_s=0.2)
+
+
+def _in(section: str, **kw):
+    def change(sc):
+        return dataclasses.replace(sc, **{section: dataclasses.replace(getattr(sc, section),
+                                                                       **kw)})
+    return change
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (lambda sc: dataclasses.replace(sc, duration_s=float("nan")),
+     "duration_s = nan: must be a number > 0"),  # (this one used to hang: it never ended)
+    (lambda sc: dataclasses.replace(sc, duration_s=-1.0), "duration_s = -1.0: must be"),
+    (_in("mission", altitude_m=float("nan")), "mission.altitude_m = nan: must be a number > 0"),
+    (_in("wind", kind="hurricane"), "wind.kind = 'hurricane': must be one of"),
+    (_in("team", leader=7), "team.leader = 7: must be < team.size = 1"),
+    (_in("team", size=2.5), "team.size = 2.5: must be an integer >= 1"),
+    (_in("mission", start_m=(1.0, 2.0, 3.0)), "mission.start_m = [1.0, 2.0, 3.0]: must be"),
+    (_in("sensors", gyro_bias_radps=(0.1, 0.2)), "sensors.gyro_bias_radps = [0.1, 0.2]"),
+])
+def test_a_scenario_changed_in_code_is_checked_at_build(change, message, hover):
+    with pytest.raises(ScenarioError, match=r"^scenario 'hover' \(.*hover\.toml\): ") as e:
+        sim.build(change(hover))
+    assert message in str(e.value)
+
+
+def test_every_built_in_scenario_passes_its_own_check():
+    from mjquad.resources import scenario_dir
+
+    for path in scenario_dir().glob("*.toml"):
+        sc = scenario.load(path)
+        assert scenario_check.check(sc) is sc
+        assert scenario.from_dict(dump(sc), source=sc.source,
+                                  default_name=sc.name) == sc  # dump is load's inverse
+
+
+def test_a_scenario_name_instead_of_a_scenario_is_a_type_error():
+    with pytest.raises(TypeError, match="expected a Scenario .* got str 'hover'"):
+        sim.run("hover")
+
+
+@pytest.mark.parametrize("seed", [-1, 2**32, 1.5, "3", True, None])
+def test_bad_seeds_are_refused_by_run_reseed_and_episodes(seed, hover):
+    built = sim.build(hover)
+    if seed is not None:
+        with pytest.raises(ValueError, match=r"seed = .*: must be an integer in 0 \.\. "):
+            sim.build(hover, seed=seed)
+    with pytest.raises(ValueError, match=r"seed = .*: must be an integer in 0 \.\. "):
+        sim.reseed(built, seed)
+    with pytest.raises(ValueError, match=r"seed = .*: must be an integer"):
+        built.task.set_episode(episode=dataclasses.replace(built.episode, seed=seed))
+    assert sim.reseed(built, np.int64(7)).episode.seed == 7
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (dict(initial_rotor_rpm=-500.0), "initial_rotor_rpm = -500.0: must be a finite speed"),
+    (dict(initial_rotor_rpm=float("nan")), "initial_rotor_rpm = nan"),
+    (dict(failures=((0, float("nan")),)), "failure of drone 0 at nan s: must be >= 0"),
+])
+def test_an_episode_start_is_checked_when_set(change, message, hover):
+    built = sim.build(hover)
+    with pytest.raises(ValueError) as e:
+        built.task.set_episode(episode=dataclasses.replace(built.episode, **change))
+    assert message in str(e.value)
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("p_W", [[0.0, 0.0, 1.0]], "initial_state.p_W must be an array of shape (1, 3)"),
+    ("p_W", np.array([[0.0, np.nan, 1.0]]), "initial_state.p_W must be finite numbers"),
+    ("q_WB", np.zeros((1, 4)), "initial_state.q_WB of drone(s) [0] is zero: not a rotation"),
+])
+def test_an_initial_state_is_checked_when_set(field, value, message, hover):
+    built = sim.build(hover)
+    state = dataclasses.replace(built.episode.initial_state, **{field: value})
+    with pytest.raises(ValueError) as e:
+        built.task.set_episode(episode=dataclasses.replace(built.episode, initial_state=state))
+    assert message in str(e.value)
+
+
+def test_environment_actions_must_be_finite_real_and_of_the_right_shape():
+    from mjquad.envs.world import World
+
+    w = World(scenario.load("hover"), action="rpm", duration_s=0.1)
+    w.reset(0)
+    for bad, message in [(np.full(4, np.nan), r"action must be finite numbers: not at "),
+                         (np.zeros(3), r"action must have shape \(1, 4\) or \(4,\), got \(3,\)"),
+                         (np.zeros((2, 2)), r"got \(2, 2\)"),
+                         (np.full(4, 1j), "action must be real numbers"),
+                         ("abcd", "action must be real numbers")]:
+        with pytest.raises(ValueError, match=message):
+            w.step(bad)
+    assert w.step(np.full(4, 3000.0)).obs.shape[0] == 1  # still flies after refusals
+
+
+def test_pettingzoo_refuses_unknown_agents_and_a_list_of_actions():
+    pytest.importorskip("pettingzoo", reason="the rl extra (pettingzoo) is not installed")
+    from mjquad.envs.pz_env import parallel_env
+
+    env = parallel_env("free")
+    env.reset(seed=0)
+    ok = {a: np.zeros(4) for a in env.agents}
+    with pytest.raises(ValueError, match=r"actions for unknown agent\(s\) \['drone7'\]"):
+        env.step({**ok, "drone7": np.zeros(4)})
+    with pytest.raises(ValueError, match="actions must be a dict"):
+        env.step(list(ok.values()))
+    with pytest.raises(ValueError, match=r"action of 'drone_1' must be finite|action of"):
+        env.step({**ok, env.agents[1]: np.full(4, np.nan)})
+
+
+@pytest.mark.parametrize(("controller", "change", "message"), [
+    ("pid", dict(K=(float("nan"), -1.0, -1.0)), "pid K must be finite numbers, got (nan"),
+    ("pid", dict(z_ki=float("nan")), "pid z_ki must be finite numbers, got nan"),
+    ("pid", dict(z_kp=float("inf")), "pid z_kp must be finite numbers, got inf"),
+    ("pid", dict(z_kp="1"), "pid z_kp must be finite numbers, got '1'"),
+    ("backstepping", dict(k1=(float("nan"), 1.0, 1.0)), "backstepping k1 must be finite"),
+])
+def test_gains_refuse_nan_inf_and_text(controller, change, message):
+    """NaN passes every range check (its comparisons are all false): refused first."""
+    from mjquad.io import gains
+
+    with pytest.raises(ValueError) as e:
+        dataclasses.replace(gains.load(controller, "default"), **change)
+    assert message in str(e.value)
+
+
+@pytest.mark.parametrize("bad", ["default", [], None])
+def test_a_controller_needs_gain_objects(bad):
+    from mjquad.control.pid import PIDController
+
+    params = sim.vehicle_probe(0.005, "Euler").params
+    with pytest.raises(TypeError, match="gains must be"):
+        PIDController(params, bad)
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda w: w.ConstantWind(5.0, (0.0, 0.0, 0.0)), "wind direction = (0.0, 0.0, 0.0): must"),
+    (lambda w: w.ConstantWind(float("nan"), (1.0, 0.0, 0.0)), "wind speed_mps = nan: must"),
+    (lambda w: w.ConstantWind(-1.0, (1.0, 0.0, 0.0)), "wind speed_mps = -1.0: must"),
+    (lambda w: w.ConstantWind(5.0, (1.0, 0.0)), "wind direction = (1.0, 0.0): must be 3"),
+    (lambda w: w.GustWind(5.0, (1.0, 0.0, 0.0), period_s=float("inf"), duration_s=1.0),
+     "gust period_s = inf: must be a finite number > 0"),
+])
+def test_wind_fields_refuse_what_would_fly_nan(make, message):
+    from mjquad.physics import wind
+
+    with pytest.raises(ValueError) as e:
+        make(wind)
+    assert message in str(e.value)
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (dict(control_dt_s=0.0), "sensor control_dt_s = 0.0: must be a finite number > 0"),
+    (dict(altitude_noise_std_m=float("inf")), "sensor altitude_noise_std_m = inf"),
+    (dict(gyro_bias_radps=(0.1, 0.2)), "sensor gyro_bias_radps = (0.1, 0.2): must be 3"),
+    (dict(gnss_period_steps=1.5), "sensor gnss_period_steps = 1.5: must be an integer >= 1"),
+])
+def test_the_sensor_suite_checks_its_arguments(change, message):
+    from mjquad.physics.sensors import SensorSuite
+
+    with pytest.raises(ValueError) as e:
+        SensorSuite(**{"control_dt_s": 0.01, "altitude_noise_std_m": 0.05, **change},
+                    gravity_W=(0.0, 0.0, -9.81))
+    assert message in str(e.value)
+
+
+def test_assignment_needs_as_many_slots_as_drones():
+    from mjquad.team import formation
+
+    with pytest.raises(ValueError, match="1 slots for 2 drones"):
+        formation.assign(np.zeros((2, 3)), np.zeros((1, 3)))
+    with pytest.raises(formation.FormationError, match=r"spacing_m must be a finite number"):
+        formation.slots("line", 3, float("inf"))
+    with pytest.raises(formation.FormationError, match=r"needs 2 finite \(x, y, z\) offsets"):
+        formation.slots("custom", 2, 10.0, np.zeros((2, 2)))
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    (dict(duration_s=float("inf")), "duration_s = inf: must be a finite number > 0"),
+    (dict(duration_s=1e7), "duration_s = 10000000.0: must be <= 86400 s"),
+    (dict(duration_s=True), "duration_s = True: must be a finite number > 0"),
+    (dict(record="yes"), "record = 'yes': must be True or False"),
+    (dict(rate_bandwidth_radps=float("inf"), action="thrust_rates"),
+     "rate bandwidth_radps = inf"),
+    (dict(max_rate_radps=(float("inf"), 1.0, 1.0), action="thrust_rates"),
+     "max_rate_radps = (inf, 1.0, 1.0): must be 3 finite numbers"),
+])
+def test_environment_options_are_checked(kwargs, message):
+    from mjquad.envs.world import World
+
+    with pytest.raises((ValueError, TypeError)) as e:
+        World("hover", **kwargs)
+    assert message in str(e.value)
