@@ -1,5 +1,6 @@
 """The code's shape: no access to another object's private attributes, and imports that only
-go down the layers (shared types and checks <- physics <- control / team <- io <- task <- sim <- cli)."""
+go down the layers (shared types and checks <- physics <- control / team <- io <- task <- sim
+<- cli)."""
 
 from __future__ import annotations
 

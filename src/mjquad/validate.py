@@ -1,11 +1,13 @@
-"""Checks of constructor arguments given in code (the scenario files have their own schema,
-:mod:`mjquad.io.schema`): each returns the value in its working type or raises a one-line
-``ValueError`` naming the argument and the value. NaN fails every range (its comparisons
-are all false); booleans are not numbers here."""
+"""Checks of what a user hands in: constructor arguments given in code (the scenario files
+have their own schema, :mod:`mjquad.io.schema`) and the text files they name. Each returns
+the value in its working type or raises a one-line ``ValueError`` naming the argument (or
+file) and the value. NaN fails every range (its comparisons are all false); booleans are not
+numbers here."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -47,3 +49,19 @@ def vector(name: str, v: Any, size: int, *, nonzero: bool = False) -> np.ndarray
         what = f"{size} finite numbers" + (", not all zero" if nonzero else "")
         raise ValueError(f"{name} = {v!r}: must be {what}")
     return a
+
+
+def text_file(path: Path, error: type[ValueError] = ValueError, what: str = "file") -> str:
+    """The UTF-8 text of ``path`` (a byte-order mark dropped); any failure raises ``error``
+    with one line naming the file and why (``what`` names the kind of file expected)."""
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what}") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a folder, expected a {what}") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: cannot read: not UTF-8 text (byte {e.object[e.start]:#04x} at "
+                    f"offset {e.start})") from None
+    except OSError as e:
+        raise error(f"{path}: cannot read: {e.strerror or e}") from None

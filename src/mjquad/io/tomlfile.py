@@ -7,6 +7,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from mjquad import validate
+
 
 def read(path: Path, error: type[ValueError], what: str = "file") -> dict[str, Any]:
     """Parses ``path``; any failure raises ``error`` with one line naming the file.
@@ -16,29 +18,19 @@ def read(path: Path, error: type[ValueError], what: str = "file") -> dict[str, A
         error: Exception type to raise (a ValueError subclass).
         what: Noun for a missing file ("gain file", ...).
     """
-    text = None
-    try:  # utf-8-sig: a byte-order mark some editors write is not TOML, and is dropped
-        text = path.read_text(encoding="utf-8-sig")
+    text = validate.text_file(path, error, what)  # (a byte-order mark is not TOML)
+    try:
         return tomllib.loads(text)
-    except FileNotFoundError:
-        raise error(f"{path}: no such {what}") from None
-    except IsADirectoryError:
-        raise error(f"{path}: is a folder, expected a {what}") from None
-    except UnicodeDecodeError as e:
-        raise error(f"{path}: cannot read: not UTF-8 text (byte {e.object[e.start]:#04x} at "
-                    f"offset {e.start})") from None
-    except OSError as e:
-        raise error(f"{path}: cannot read: {e.strerror or e}") from None
     except tomllib.TOMLDecodeError as e:
         raise error(f"{path}: invalid TOML: {e}{_quoted_line(text, e)}") from None
 
 
-def _quoted_line(text: str | None, err: tomllib.TOMLDecodeError) -> str:
+def _quoted_line(text: str, err: tomllib.TOMLDecodeError) -> str:
     """``: 'the offending line'`` of a parse error (it names the key and value), or ""."""
     lineno = getattr(err, "lineno", None)  # (Python >= 3.14; before, only in the message)
     if lineno is None and (m := re.search(r"at line (\d+), column \d+", str(err))):
         lineno = int(m.group(1))
-    if text is None or not lineno:
+    if not lineno:
         return ""
     lines = text.splitlines()
     if not 1 <= lineno <= len(lines) or not lines[lineno - 1].strip():

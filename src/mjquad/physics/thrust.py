@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import nnls
 
+from mjquad import validate
+
 #: Powers of the rotor speed in the polynomial.
 POWERS: tuple[int, ...] = (2, 3)
 
@@ -83,15 +85,7 @@ def load_table(path: str | Path) -> ThrustTable:
             file, line and value.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except IsADirectoryError:
-        raise ValueError(f"{path}: is a folder, expected a CSV file") from None
-    except UnicodeDecodeError as e:
-        raise ValueError(f"{path}: cannot read: not UTF-8 text (byte {e.object[e.start]:#04x} "
-                         f"at offset {e.start})") from None
-    except OSError as e:
-        raise ValueError(f"{path}: cannot read: {e.strerror or e}") from None
+    text = validate.text_file(path, what="CSV file")
     rows = [line for line in text.splitlines() if line and not line.startswith("#")]
     reader = csv.DictReader(rows)
     if reader.fieldnames is None or {"rpm", "thrust_n"} - set(reader.fieldnames):
