@@ -61,19 +61,37 @@ def test_a_scenario_name_instead_of_a_scenario_is_a_type_error():
 
 @pytest.mark.parametrize("seed", [-1, 2**32, 1.5, "3", True, None])
 def test_bad_seeds_are_refused_by_run_reseed_and_episodes(seed, hover):
+    """A build seeds composer's 32-bit RandomState: 0 .. 2**32 - 1. An episode's seed only
+    seeds its numpy Generator: any integer >= 0 (a vector env seeds s, s + 1, ...)."""
     built = sim.build(hover)
     if seed is not None:
         with pytest.raises(ValueError, match=r"seed = .*: must be an integer in 0 \.\. "):
             sim.build(hover, seed=seed)
-    with pytest.raises(ValueError, match=r"seed = .*: must be an integer in 0 \.\. "):
+    if seed == 2**32:
+        assert sim.reseed(built, seed).episode.seed == 2**32
+        return
+    with pytest.raises(ValueError, match=r"seed = .*: must be an integer >= 0"):
         sim.reseed(built, seed)
-    with pytest.raises(ValueError, match=r"seed = .*: must be an integer"):
+    with pytest.raises(ValueError, match=r"seed = .*: must be an integer >= 0"):
         built.task.set_episode(episode=dataclasses.replace(built.episode, seed=seed))
     assert sim.reseed(built, np.int64(7)).episode.seed == 7
 
 
+def test_environment_seeds_are_checked_before_any_reset():
+    pytest.importorskip("gymnasium", reason="the rl extra (gymnasium) is not installed")
+    from mjquad.envs.gym_env import MjquadEnv
+
+    env = MjquadEnv("hover", duration_s=0.1)
+    for bad in (-1, 1.5, "0"):
+        with pytest.raises(ValueError, match=r"seed = .*: must be an integer >= 0"):
+            env.reset(seed=bad)
+    with pytest.raises(ValueError, match=r"seed = 1.5: must be an integer >= 0"):
+        MjquadEnv("hover", duration_s=0.1, seed=1.5)
+    assert env.reset(seed=2**32)[1]["seed"] == 2**32
+
+
 @pytest.mark.parametrize(("change", "message"), [
-    (dict(initial_rotor_rpm=-500.0), "initial_rotor_rpm = -500.0: must be a finite speed"),
+    (dict(initial_rotor_rpm=-500.0), "initial_rotor_rpm = -500.0: must be a finite number >= 0"),
     (dict(initial_rotor_rpm=float("nan")), "initial_rotor_rpm = nan"),
     (dict(failures=((0, float("nan")),)), "failure of drone 0 at nan s: must be >= 0"),
 ])
@@ -85,7 +103,7 @@ def test_an_episode_start_is_checked_when_set(change, message, hover):
 
 
 @pytest.mark.parametrize(("field", "value", "message"), [
-    ("p_W", [[0.0, 0.0, 1.0]], "initial_state.p_W must be an array of shape (1, 3)"),
+    ("p_W", [[0.0, 0.0, 1.0]], "initial_state.p_W must be a numpy array of shape (1, 3)"),
     ("p_W", np.array([[0.0, np.nan, 1.0]]), "initial_state.p_W must be finite numbers"),
     ("q_WB", np.zeros((1, 4)), "initial_state.q_WB of drone(s) [0] is zero: not a rotation"),
 ])
@@ -210,3 +228,53 @@ def test_environment_options_are_checked(kwargs, message):
     with pytest.raises((ValueError, TypeError)) as e:
         World("hover", **kwargs)
     assert message in str(e.value)
+
+
+def test_numpy_values_are_as_good_as_python_ones(hover):
+    """What the checks must not refuse: numpy numbers and arrays where numbers are meant."""
+    from mjquad.io import gains
+
+    g = dataclasses.replace(gains.load("pid", "default"), K=np.array([-1.0, -1.0, -1.0]))
+    assert np.all(np.asarray(g.K) < 0)
+    built = sim.build(hover)
+    for rpm in (np.float32(3000.0), np.int64(3000)):
+        built.task.set_episode(episode=dataclasses.replace(built.episode, initial_rotor_rpm=rpm))
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    (dict(gains=5), "gains must be a preset name or a TOML path, got int 5"),
+    (dict(stream="yes"), "stream must be a StreamConfig or None, got str 'yes'"),
+])
+def test_run_arguments_of_the_wrong_type(kwargs, message, hover):
+    with pytest.raises(TypeError, match=message):
+        sim.run(hover, **kwargs)
+
+
+def test_gymnasium_ids_and_vector_options():
+    gym = pytest.importorskip("gymnasium", reason="the rl extra (gymnasium) is not installed")
+    import mjquad.envs  # noqa: F401  (registers the ids)
+    from mjquad.envs.gym_env import MjquadEnv
+    from mjquad.envs.vector import ThreadVectorEnv
+
+    with pytest.raises(TypeError, match="mjquad/Scenario-v0 needs scenario="):
+        gym.make("mjquad/Scenario-v0")
+    with pytest.raises(ValueError, match="threads = 0: must be an integer >= 1"):
+        ThreadVectorEnv([lambda: MjquadEnv("hover", duration_s=0.1)] * 2, threads=0)
+    env = MjquadEnv("hover", duration_s=0.1, render_size=np.array([64, 48]))
+    assert env.render_size == (64, 48)
+
+
+def test_dm_env_names_a_bad_action():
+    from mjquad.envs import make_dm_env
+
+    env = make_dm_env("hover", duration_s=0.1)
+    env.reset()
+    with pytest.raises(ValueError, match="action must be real numbers"):
+        env.step("abcd")
+
+
+def test_turbulence_refuses_a_height_below_the_floor():
+    from mjquad.physics.turbulence import DrydenTurbulence
+
+    with pytest.raises(ValueError, match=r"turbulence height_m = -10: must be a finite number"):
+        DrydenTurbulence(5.0, (1.0, 0.0, 0.0), height_m=-10)

@@ -12,6 +12,7 @@ from typing import Literal
 
 import numpy as np
 
+from mjquad import validate
 from mjquad.control.base import Controller
 from mjquad.physics.aero import AeroComponent
 from mjquad.physics.sensors import MeasurementSensor, PerfectSensors
@@ -93,8 +94,9 @@ class Episode:
             shape = np.shape(value)
             width = 4 if name == "q_WB" else 3
             if not isinstance(value, np.ndarray) or shape != (n_drones, width):
-                raise ValueError(f"initial_state.{name} must be an array of shape ({n_drones}, "
-                                 f"{width}), got {type(value).__name__} of shape {shape}")
+                raise ValueError(f"initial_state.{name} must be a numpy array of shape "
+                                 f"({n_drones}, {width}), got {type(value).__name__} of shape "
+                                 f"{shape}")
             if not np.issubdtype(value.dtype, np.number) or not np.isfinite(value).all():
                 raise ValueError(f"initial_state.{name} must be finite numbers, got "
                                  f"{value.tolist()!r:.80}")
@@ -102,11 +104,7 @@ class Episode:
         if np.any(norms < 1e-9):
             raise ValueError(f"initial_state.q_WB of drone(s) "
                              f"{np.flatnonzero(norms < 1e-9).tolist()} is zero: not a rotation")
-        seed = self.seed
-        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) \
-                or not 0 <= seed <= 2**32 - 1:
-            raise ValueError(f"seed = {seed!r}: must be an integer in 0 .. 4294967295 "
-                             "(2**32 - 1)")
+        validate.integer("seed", self.seed, lo=0)  # (the episode's Generator takes any)
         for drone, at in self.failures:
             if not 0 <= drone < n_drones:
                 raise ValueError(f"failure of drone {drone}: the team has {n_drones} drones")
@@ -115,7 +113,6 @@ class Episode:
         rpm = self.initial_rotor_rpm
         if isinstance(rpm, str) and rpm != "hover":
             raise ValueError(f"initial_rotor_rpm must be a speed in RPM or 'hover', got {rpm!r}")
-        if not isinstance(rpm, str) and not (isinstance(rpm, int | float) and 0 <= rpm < np.inf):
-            raise ValueError(f"initial_rotor_rpm = {rpm!r}: must be a finite speed >= 0 RPM "
-                             "or 'hover'")
+        if not isinstance(rpm, str):
+            validate.number("initial_rotor_rpm", rpm, lo=0.0)  # (RPM, or 'hover')
 

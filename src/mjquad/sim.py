@@ -16,6 +16,7 @@ import functools
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -23,6 +24,7 @@ import numpy as np
 from dm_control import composer, mjcf
 from dm_control.rl import control
 
+from mjquad import validate
 from mjquad.control import registry
 from mjquad.factories import (  # noqa: F401  (re-exported: sim.make_controller etc.)
     aero_parts,
@@ -227,6 +229,9 @@ def build(sc: Scenario, *, controller: str | None = None, gains: str | None = No
         ScenarioError: for an obstacle covering a start; GainsError for a bad gain file.
     """
     sc = scenario_check.check(sc)  # (a Scenario changed in code: its values checked here)
+    if gains is not None and not isinstance(gains, str | Path):
+        raise TypeError(f"gains must be a preset name or a TOML path, got "
+                        f"{type(gains).__name__} {gains!r:.60}")
     kind = controller or sc.controller.type
     gains_obj = gains_mod.load(kind, gains or sc.controller.gains)  # validate first
     seed = sc.seed if seed is None else scenario_check.check_seed(seed)
@@ -287,7 +292,7 @@ def reseed(b: Built, seed: int) -> Built:
         A Built that shares ``b``'s live objects (``b`` itself is then stale: its episode
         names the old seed).
     """
-    episode = dataclasses.replace(b.episode, seed=scenario_check.check_seed(seed))
+    episode = dataclasses.replace(b.episode, seed=validate.integer("seed", seed, lo=0))
     b.task.set_episode(episode=episode)
     return dataclasses.replace(b, episode=episode)
 
@@ -319,6 +324,9 @@ def execute(b: Built, *, stream: StreamConfig | None = None, stop: StopFn | None
         stop: Polled after every control step; a truthy value ends the run (``interrupted``).
         progress: Called after every control step with the simulated time, s.
     """
+    if stream is not None and not isinstance(stream, StreamConfig):
+        raise TypeError(f"stream must be a StreamConfig or None, got {type(stream).__name__} "
+                        f"{stream!r:.60}")
     if stream is None:
         b.env.reset()
     else:

@@ -109,7 +109,8 @@ def check_numbers(gains, who: str) -> None:
         v = getattr(gains, f.name)
         if f.type in (str, "str"):
             continue  # (a reading or variant name, checked by the caller)
-        values = v if isinstance(v, tuple | list) else (v,)
+        values = (v.ravel().tolist() if isinstance(v, np.ndarray) else
+                  v if isinstance(v, tuple | list) else (v,))
         if not all(isinstance(x, int | float | np.integer | np.floating)
                    and not isinstance(x, bool) and np.isfinite(x) for x in values):
             raise ValueError(f"{who} {f.name} must be finite numbers, got {v!r}")

@@ -12,7 +12,8 @@ U1..U4, each with physical bounds derived from the vehicle, and a [-1, 1] normal
   runs it with the same measurement the agent observed).
 
 The normalised form maps a in [-1, 1] affinely onto [low, high]: x = low + (a + 1) (high - low) / 2.
-Actions outside the box are clipped to it.
+Finite actions outside the box are clipped to it; NaN or infinite ones are refused
+(:func:`as_action`).
 """
 
 from __future__ import annotations

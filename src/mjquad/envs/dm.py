@@ -22,6 +22,7 @@ import dm_env
 import numpy as np
 from dm_env import specs
 
+from mjquad import validate
 from mjquad.envs.observations import FIELDS, split
 from mjquad.envs.world import World
 from mjquad.io.scenario import Scenario
@@ -63,7 +64,7 @@ class DmEnv(dm_env.Environment):
     def step(self, action) -> dm_env.TimeStep:
         if self.needs_reset:
             return self.reset()
-        out = self.world.step(np.asarray(action, dtype=float))
+        out = self.world.step(action)  # (checked there: finite, (N, 4) or (N * 4,))
         obs, reward = self._named(out.obs), float(np.mean(out.reward))
         if out.terminated:
             self.needs_reset = True
@@ -113,4 +114,5 @@ def make_dm_env(scenario: Scenario | str | Path = "hover", action: str = "rpm", 
     """
     world = World(scenario, action=action, reward=reward, start=start, duration_s=duration_s,
                   record=record, **world_kwargs)
-    return DmEnv(world, world.scenario.seed if seed is None else seed)
+    return DmEnv(world, validate.integer("seed", world.scenario.seed if seed is None else seed,
+                                         lo=0))

@@ -29,6 +29,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from mjquad import validate
 from mjquad.envs import render as render_mod
 from mjquad.envs.actions import as_action
 from mjquad.envs.world import StepOutcome, World
@@ -77,9 +78,9 @@ class MjquadEnv(gym.Env):
         self.world = World(scenario, action=action, reward=reward, start=start,
                            duration_s=duration_s, record=record, **world_kwargs)
         self.render_mode = render_mode
-        size = render_size if isinstance(render_size, tuple | list) else ()
-        if len(size) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0
-                                     for v in size):
+        size = tuple(render_size) if isinstance(render_size, tuple | list | np.ndarray) else ()
+        if len(size) != 2 or not all(isinstance(v, int | np.integer) and not isinstance(v, bool)
+                                     and v > 0 for v in size):
             raise ValueError(f"render_size = {render_size!r}: must be (width, height), two "
                              "integers > 0 pixels")
         self.render_size = (int(size[0]), int(size[1]))
@@ -95,7 +96,8 @@ class MjquadEnv(gym.Env):
         else:
             self.action_space = spaces.Box(np.tile(w.mode.low, n), np.tile(w.mode.high, n),
                                            dtype=np.float64)
-        self.default_seed = int(w.scenario.seed if seed is None else seed)
+        self.default_seed = validate.integer("seed", w.scenario.seed if seed is None else seed,
+                                             lo=0)
         self.episode_seed: int | None = None
 
     # ---------------------------------------------------------------------------- gymnasium
@@ -104,6 +106,10 @@ class MjquadEnv(gym.Env):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is None and self._np_random is None:
             seed = self.default_seed
+        if seed is not None:
+            seed = validate.integer("seed", seed, lo=0)
+        if options is not None and not isinstance(options, dict):
+            raise TypeError(f"options must be a dict or None, got {options!r:.60}")
         super().reset(seed=seed)
         self.episode_seed = (int(seed) if seed is not None
                              else int(self.np_random.integers(0, 2**31 - 1)))
@@ -141,3 +147,12 @@ class MjquadEnv(gym.Env):
             info["reward_terms"] = {k: float(v.sum()) / n for k, v in out.terms.items()}
             info["message"] = out.message
         return info
+
+
+def scenario_env(scenario: Scenario | str | Path | None = None, **kwargs: Any) -> MjquadEnv:
+    """Entry point of ``mjquad/Scenario-v0``: a :class:`MjquadEnv` of the ``scenario=`` given
+    (required: the id names no scenario of its own)."""
+    if scenario is None:
+        raise TypeError("mjquad/Scenario-v0 needs scenario= (a TOML path, a built-in name or a "
+                        "Scenario); the built-ins also have their own ids, e.g. mjquad/Hover-v0")
+    return MjquadEnv(scenario, **kwargs)

@@ -23,6 +23,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from mjquad import validate
 from mjquad.envs import render as render_mod
 from mjquad.envs.actions import as_action
 from mjquad.envs.observations import FIELDS
@@ -74,7 +75,8 @@ class MjquadParallelEnv(ParallelEnv):
         peer_lo, peer_hi = self.radio.bounds(bound["p_W"], bound["v_W"])
         self.obs_low = np.concatenate([w.obs_low, np.tile(peer_lo, w.n - 1)])
         self.obs_high = np.concatenate([w.obs_high, np.tile(peer_hi, w.n - 1)])
-        self.default_seed = int(w.scenario.seed if seed is None else seed)
+        self.default_seed = validate.integer("seed", w.scenario.seed if seed is None else seed,
+                                             lo=0)
         self.rng: np.random.Generator | None = None
         self.episode_seed: int | None = None
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / w.control_dt_s))}
@@ -102,9 +104,12 @@ class MjquadParallelEnv(ParallelEnv):
               ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         if seed is None and self.rng is None:
             seed = self.default_seed
+        if options is not None and not isinstance(options, dict):
+            raise TypeError(f"options must be a dict or None, got {options!r:.60}")
         if seed is not None:
+            seed = validate.integer("seed", seed, lo=0)
             self.rng = np.random.default_rng(seed)
-            self.episode_seed = int(seed)
+            self.episode_seed = seed
         else:
             self.episode_seed = int(self.rng.integers(0, 2**31 - 1))
         w = self.world

@@ -13,6 +13,7 @@ from mjquad.resources import scenario_dir
 
 GENERIC_ID = "mjquad/Scenario-v0"
 ENTRY_POINT = "mjquad.envs.gym_env:MjquadEnv"
+GENERIC_ENTRY_POINT = "mjquad.envs.gym_env:scenario_env"  # (scenario= required)
 VECTOR_ENTRY_POINT = "mjquad.envs.vector:make_vector_env"
 
 
@@ -33,6 +34,6 @@ def register_all() -> list[str]:
                                vector_entry_point=VECTOR_ENTRY_POINT,
                                kwargs={"scenario": name}, nondeterministic=False)
     if GENERIC_ID not in gymnasium.registry:
-        gymnasium.register(GENERIC_ID, entry_point=ENTRY_POINT,
+        gymnasium.register(GENERIC_ID, entry_point=GENERIC_ENTRY_POINT,
                            vector_entry_point=VECTOR_ENTRY_POINT, nondeterministic=False)
     return [*ids, GENERIC_ID]

@@ -24,6 +24,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.vector.utils import concatenate, iterate
 
+from mjquad import validate
 from mjquad.envs.gym_env import MjquadEnv
 from mjquad.envs.world import load_scenario
 from mjquad.io.scenario import Scenario
@@ -45,9 +46,8 @@ class ThreadVectorEnv(SyncVectorEnv):
                  autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP) -> None:
         super().__init__(env_fns, copy=copy, observation_mode=observation_mode,
                          autoreset_mode=autoreset_mode)
-        self.threads = int(threads or min(self.num_envs, os.cpu_count() or 1))
-        if self.threads < 1:
-            raise ValueError(f"threads = {threads!r}: must be >= 1")
+        self.threads = (min(self.num_envs, os.cpu_count() or 1) if threads is None
+                        else validate.integer("threads", threads, lo=1))
         self.pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
 
     def step(self, actions):

@@ -204,7 +204,7 @@ class World:
         Returns:
             Each drone's observation block, (N, OWN_DIM).
         """
-        self.seed = int(seed)
+        self.seed = validate.integer("seed", seed, lo=0)
         self.task.set_episode(episode=dataclasses.replace(self.episode, seed=self.seed))
         self.env.reset()
         self.status, self.message = "running", ""

@@ -36,6 +36,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from mjquad import validate
 from mjquad.io import render_scene
 from mjquad.io.figures import MissingDependencyError
 from mjquad.io.render_scene import CAMERAS
@@ -195,10 +196,8 @@ def frame_times(result: Result, fps: float, *, speed: float = 1.0,
     Raises:
         ValueError: fps or speed not > 0, or an empty or inverted time span.
     """
-    if not fps > 0:
-        raise ValueError(f"--fps = {fps:g}: must be > 0")
-    if not speed > 0:
-        raise ValueError(f"--speed = {speed:g}: must be > 0")
+    validate.number("--fps", fps, above=0.0)
+    validate.number("--speed", speed, above=0.0)
     t_end = float(result.trajectory.t_s[-1]) if len(result.trajectory.t_s) else 0.0
     start = 0.0 if start_s is None else float(start_s)
     end = t_end if end_s is None else min(float(end_s), t_end)
@@ -232,6 +231,8 @@ def render_frames(result: Result, *, camera: str = "chase", fps: float = 30.0,
     """
     if camera not in CAMERAS:
         raise ValueError(f"--camera = {camera!r}: expected one of {', '.join(CAMERAS)}")
+    validate.integer("--width", width, lo=16)
+    validate.integer("--height", height, lo=16)
     if not (16 <= width <= 4096 and 16 <= height <= 4096):
         raise ValueError(f"frame size {width}x{height}: width and height must be in "
                          f"[16, 4096] pixels")

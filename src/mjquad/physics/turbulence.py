@@ -182,7 +182,7 @@ class DrydenTurbulence(WindField):
         self.e_W = d / np.linalg.norm(d)
         self.speed_mps = float(speed_mps)
         self.mean_W = self.speed_mps * self.e_W
-        height_m = validate.number("turbulence height_m", height_m)
+        height_m = validate.number("turbulence height_m", height_m, lo=0.0)
         w20 = validate.number("turbulence w20_mps", speed_mps if w20_mps is None else w20_mps,
                               lo=0.0)
         control_dt_s = validate.number("turbulence control_dt_s", control_dt_s, above=0.0)
