@@ -278,3 +278,13 @@ def test_turbulence_refuses_a_height_below_the_floor():
 
     with pytest.raises(ValueError, match=r"turbulence height_m = -10: must be a finite number"):
         DrydenTurbulence(5.0, (1.0, 0.0, 0.0), height_m=-10)
+
+
+def test_a_transition_plan_names_mismatched_offsets_and_a_nan_guard():
+    from mjquad.team import formation
+
+    start = formation.slots("line", 3, 5.0)
+    with pytest.raises(ValueError, match=r"both \(m, 3\) and finite: got \(3, 3\) and \(2, 3\)"):
+        formation.plan_transition(start, formation.slots("line", 2, 5.0), 2.0)
+    with pytest.raises(ValueError, match="plan_transition guard_m = nan: must be a finite"):
+        formation.plan_transition(start, formation.slots("column", 3, 5.0), float("nan"))

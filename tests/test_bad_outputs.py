@@ -88,3 +88,43 @@ def test_fit_thrust_names_a_folder_and_a_binary_table(tmp_path, capsys):
     binary.write_bytes(b"rpm,thrust_n\n\xc6\x00\xff\n")
     err = _one_line_error(["fit-thrust", "--table", binary], capsys)
     assert f"{binary}: cannot read: not UTF-8 text (byte 0xc6 at offset 13)" in err
+
+
+def test_sweep_refuses_an_empty_file_and_a_departure_after_the_end(tmp_path, capsys):
+    empty = tmp_path / "e.toml"
+    empty.write_text("# nothing\n")
+    err = _one_line_error(["sweep", "--scenario", empty, "--seeds", "1", "--out",
+                           tmp_path / "sw", "--quiet"], capsys)
+    assert f"{empty}: empty scenario: the file has no keys" in err
+    path = tmp_path / "wp.toml"
+    path.write_text("duration_s = 2.0\n[mission]\nwaypoints_m = [[10, 0]]\ndepart_s = 1.0\n")
+    err = _one_line_error(["sweep", "--scenario", path, "--seeds", "1", "--out",
+                           tmp_path / "sw", "--quiet", "--set", "mission.depart_s=1000"], capsys)
+    assert "mission.depart_s = 1000.0: must be before duration_s = 2.0" in err
+    assert "(scenario overridden with mission.depart_s=1000)" in err
+
+
+def test_a_bad_gain_file_is_named_with_the_flag_or_the_key_that_chose_it(tmp_path, capsys):
+    bad = tmp_path / "g.toml"
+    bad.write_text("[pid]\nK = 1\n")
+    scen = tmp_path / "s.toml"
+    scen.write_text(f'duration_s = 0.2\n[controller]\ngains = "{bad}"\n')
+    err = _one_line_error(["simulate", "--scenario", scen, "--no-record", "--metrics",
+                           tmp_path / "m.json"], capsys)
+    assert f"{scen}: controller.gains = '{bad}': {bad}: pid.K = 1: must be a list" in err
+    err = _one_line_error(["simulate", "--scenario", scen, "--no-record", "--gains",
+                           tmp_path / "nope.toml", "--metrics", tmp_path / "m.json"], capsys)
+    assert f"--gains = '{tmp_path / 'nope.toml'}': " in err and "no such gain file" in err
+
+
+def test_tune_refuses_a_seed_beyond_32_bits(tmp_path, capsys):
+    err = _one_line_error(["tune", "--controller", "pid", "--seed", str(2**40), "--out",
+                           tmp_path / "g.toml"], capsys)
+    assert "--seed = 1099511627776: must be an integer in 0 .. 4294967295" in err
+
+
+def test_fit_thrust_quotes_the_thrust_a_relative_fit_cannot_take(tmp_path, capsys):
+    table = tmp_path / "t.csv"
+    table.write_text("rpm,thrust_n\n1000,0.1\n2000,-1\n3000,1.2\n4000,2.0\n")
+    err = _one_line_error(["fit-thrust", "--table", table], capsys)
+    assert f"{table}: thrust_n = -1 at rpm = 2000: a relative fit needs every thrust_n > 0" in err

@@ -154,8 +154,8 @@ def _simulate(args: argparse.Namespace) -> int:
         _check_seed(args.seed)
         sc = scenario.load(args.scenario, check_gains=args.gains is None)
         controller = args.controller or sc.controller.type
-        if args.gains is None and controller != sc.controller.type:
-            _check_scenario_gains(sc, controller, f"flown by --controller {controller}")
+        _check_scenario_gains(sc, controller, "" if controller == sc.controller.type else
+                              f"flown by --controller {controller}", args.gains)
         seed = sc.seed if args.seed is None else args.seed
         stem = f"{sc.name}_{controller}_seed{seed}"
         rrd = args.out or Path("runs") / f"{stem}.rrd"
@@ -296,15 +296,17 @@ def _compare_checks(sc, controllers: list[str], png: Path) -> None:
                          f"{', '.join('.' + f for f in sorted(formats))})")
 
 
-def _check_scenario_gains(sc, controller: str, why: str) -> None:
-    """The scenario's ``[controller] gains`` fit ``controller`` (exit 2 naming file and key)."""
+def _check_scenario_gains(sc, controller: str, why: str, flag: str | None = None) -> None:
+    """The gains flown, ``--gains`` (``flag``) or else the scenario's ``[controller] gains``,
+    load for ``controller`` (exit 2 naming the flag, or the file and key)."""
     from mjquad.io import gains as gains_mod
 
     try:
-        gains_mod.load(controller, sc.controller.gains)
+        gains_mod.load(controller, flag or sc.controller.gains)
     except gains_mod.GainsError as e:
-        raise ValueError(f"{sc.source}: controller.gains = {sc.controller.gains!r}: {e} "
-                         f"({why})") from None
+        where = (f"--gains = {flag!r}" if flag else
+                 f"{sc.source}: controller.gains = {sc.controller.gains!r}")
+        raise ValueError(f"{where}: {e}" + (f" ({why})" if why else "")) from None
 
 
 def _fit_thrust(args: argparse.Namespace) -> int:

@@ -357,10 +357,7 @@ def load(name_or_path: str | Path, *, check_gains: bool = True) -> Scenario:
     unless ``check_gains`` is False (a command line that overrides them), the gain
     reference); raises :class:`ScenarioError` with a one-line message."""
     path = resolve(name_or_path)
-    raw = tomlfile.read(path, ScenarioError)
-    if not raw:
-        raise ScenarioError(f"{path}: empty scenario: the file has no keys (start from "
-                            "a built-in one: `mjquad scenarios` lists them)")
+    raw = read_document(path)
     sc = from_dict(raw, source=str(path), default_name=path.stem)
     try:
         file_rules(sc, raw)
@@ -369,6 +366,16 @@ def load(name_or_path: str | Path, *, check_gains: bool = True) -> Scenario:
     if check_gains:
         check_gains_reference(sc)
     return sc
+
+
+def read_document(path: Path) -> dict[str, Any]:
+    """The parsed TOML of a scenario file (not yet validated); an unreadable, invalid or
+    empty file raises :class:`ScenarioError` with one line naming it."""
+    raw = tomlfile.read(path, ScenarioError)
+    if not raw:
+        raise ScenarioError(f"{path}: empty scenario: the file has no keys (start from "
+                            "a built-in one: `mjquad scenarios` lists them)")
+    return raw
 
 
 def from_dict(raw: dict[str, Any], *, source: str = "<memory>",

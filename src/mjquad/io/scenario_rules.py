@@ -158,6 +158,16 @@ def file_rules(sc: Scenario, raw: dict[str, Any]) -> None:
     """
     _reconfigure_rule(sc)
     _wind_keys_rule(sc, raw)
+    departure_rule(sc)
+
+
+def departure_rule(sc: Scenario) -> None:
+    """With ``mission.waypoints_m`` given, ``mission.depart_s`` is before the end (a file's
+    rule, and a sweep's overrides' too: a program may shorten a run on purpose).
+
+    Raises:
+        SchemaError: naming ``mission.depart_s``.
+    """
     mi = sc.mission
     if mi.waypoints_m and mi.depart_s >= sc.duration_s:
         raise SchemaError("mission.depart_s", mi.depart_s,

@@ -202,8 +202,8 @@ def frame_times(result: Result, fps: float, *, speed: float = 1.0,
     start = 0.0 if start_s is None else float(start_s)
     end = t_end if end_s is None else min(float(end_s), t_end)
     if not end > start:
-        raise ValueError(f"time span [{start:g}, {end:g}] s is empty (the run covers "
-                         f"[0, {t_end:g}] s)")
+        raise ValueError(f"--start = {start:g}, --end = {end:g}: the time span is empty (the "
+                         f"run covers [0, {t_end:g}] s)")
     count = max(1, round((end - start) * fps / speed))
     return start + np.arange(count) * (speed / fps)
 

@@ -118,7 +118,9 @@ def fit(table: ThrustTable, weighting: str = "relative") -> ThrustFit:
     if weighting not in WEIGHTINGS:
         raise ValueError(f"weighting = {weighting!r}: expected one of {WEIGHTINGS}")
     if weighting == "relative" and np.any(table.thrust_n <= 0.0):
-        raise ValueError(f"{table.source}: a relative fit needs every thrust_n > 0")
+        k = int(np.flatnonzero(table.thrust_n <= 0.0)[0])
+        raise ValueError(f"{table.source}: thrust_n = {table.thrust_n[k]:g} at rpm = "
+                         f"{table.speed_rpm[k]:g}: a relative fit needs every thrust_n > 0")
     scale = 1e3  # columns in (w / 1000 RPM)**k keep the problem well conditioned
     weight = 1.0 / table.thrust_n if weighting == "relative" else np.ones_like(table.thrust_n)
     basis = np.stack([(table.speed_rpm / scale) ** k for k in POWERS], axis=1)

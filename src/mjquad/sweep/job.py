@@ -27,8 +27,9 @@ from typing import Any
 
 from mjquad.io import gains as gains_mod
 from mjquad.io import scenario as scenario_mod
-from mjquad.io import tomlfile
 from mjquad.io.scenario import Scenario, ScenarioError
+from mjquad.io.scenario_rules import departure_rule
+from mjquad.io.schema import SchemaError
 
 Override = tuple[str, Any]
 
@@ -280,11 +281,15 @@ def materialise(job: Job, *, gains: bool = True) -> Payload:
         raise ValueError(f"seed = {job.seed}: must be an integer in 0 .. "
                          f"{scenario_mod.MAX_SEED}")
     path = scenario_mod.resolve(job.scenario)
-    raw = tomlfile.read(path, ScenarioError)
+    raw = scenario_mod.read_document(path)
     document = apply_overrides(raw, job.overrides, str(path))
     try:
         sc = scenario_mod.from_dict(copy.deepcopy(document), source=str(path),
                                     default_name=path.stem)
+        try:
+            departure_rule(sc)
+        except SchemaError as e:
+            raise ScenarioError(f"{path}: {e}") from None
     except ScenarioError as e:
         if not job.overrides:
             raise

@@ -13,6 +13,8 @@ from itertools import permutations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from mjquad import validate
+
 SHAPES = ("line", "column", "wedge", "diamond", "box", "custom")
 
 
@@ -228,9 +230,18 @@ def plan_transition(start_B: np.ndarray, shape_B: np.ndarray, guard_m: float) ->
         start_B: Current offsets of the members, (m, 3) m, row 0 the leader.
         shape_B: The new shape's slots, (m, 3) m, row 0 the origin (:func:`slots`).
         guard_m: Distance the transition should keep between any two members, m.
+
+    Raises:
+        ValueError: for offsets that are not both (m, 3) and finite, or a guard that is not
+            a finite distance >= 0.
     """
     m = len(start_B)
-    start_B = np.asarray(start_B, dtype=float)
+    start_B, shape_B = np.asarray(start_B, dtype=float), np.asarray(shape_B, dtype=float)
+    if start_B.shape != (m, 3) or shape_B.shape != (m, 3) \
+            or not (np.isfinite(start_B).all() and np.isfinite(shape_B).all()):
+        raise ValueError(f"plan_transition needs the members' offsets and the shape's slots, "
+                         f"both (m, 3) and finite: got {start_B.shape} and {shape_B.shape}")
+    validate.number("plan_transition guard_m", guard_m, lo=0.0)
     bound = min(min_distance(start_B), min_distance(shape_B))
     want = min(guard_m, bound)
 

@@ -48,8 +48,9 @@ def run(args: argparse.Namespace) -> int:
     from mjquad.io.interrupt import StopSignals
 
     with StopSignals() as signals:
-        if args.seed < 0:
-            raise ValueError(f"--seed = {args.seed}: must be an integer >= 0")
+        if not 0 <= args.seed <= 2**32 - 1:
+            raise ValueError(f"--seed = {args.seed}: must be an integer in 0 .. 4294967295 "
+                             "(2**32 - 1)")
         base = gains_mod.load(args.controller, args.gains)
         out = args.out or Path("runs") / f"{args.controller}_tuned_{args.loop}.toml"
         check_writable(out, "--out")
