@@ -286,5 +286,25 @@ def test_a_transition_plan_names_mismatched_offsets_and_a_nan_guard():
     start = formation.slots("line", 3, 5.0)
     with pytest.raises(ValueError, match=r"both \(m, 3\) and finite: got \(3, 3\) and \(2, 3\)"):
         formation.plan_transition(start, formation.slots("line", 2, 5.0), 2.0)
-    with pytest.raises(ValueError, match="plan_transition guard_m = nan: must be a finite"):
+    with pytest.raises(ValueError, match="plan_transition guard_m = nan: must be a number >= 0"):
         formation.plan_transition(start, formation.slots("column", 3, 5.0), float("nan"))
+
+
+def test_what_the_checks_must_keep_accepting(hover, tmp_path):
+    """Found by review: a scenario whose control rate is changed in code keeps the default
+    recording rate as if unset (a file would), a gain file may be a Path, and a stream such
+    as /dev/stdout is a valid output."""
+    from pathlib import Path
+
+    from mjquad.io.outputs import check_writable
+
+    slow = dataclasses.replace(hover, physics=dataclasses.replace(hover.physics,
+                                                                  control_timestep_s=0.05))
+    assert scenario_check.check(slow) is slow
+    preset = Path(__file__).parents[1] / "gains" / "pid_default.toml"
+    path_gains = dataclasses.replace(hover, controller=dataclasses.replace(
+        hover.controller, gains=preset))
+    assert sim.run(path_gains).status == "completed"
+    check_writable(Path("/dev/stdout"), "--metrics")
+    check_writable(tmp_path / "new" / "m.json", "--metrics")
+    assert [p.name for p in (tmp_path / "new").iterdir()] == []  # (the probe is removed)

@@ -137,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         # ScenarioError, GainsError and FormationError are ValueErrors.
         print(f"mjquad: error: {str(e).splitlines()[0]}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:  # the reader of stdout went away (`| head`): end quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + 13  # (as a shell reports SIGPIPE)
     except OSError as e:  # a file the user named that cannot be read or written
         where = f"{e.filename}: " if e.filename else ""
         print(f"mjquad: error: {where}{e.strerror or e}", file=sys.stderr)

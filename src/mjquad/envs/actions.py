@@ -73,6 +73,10 @@ def as_action(action, shapes: tuple[tuple[int, ...], ...], who: str = "action") 
     Raises:
         ValueError: naming ``who``, the shape or the non-finite entries.
     """
+    if type(action) is np.ndarray and action.dtype == np.float64 and action.shape in shapes:
+        a = action.reshape(shapes[0])  # the common case: a float array of the right shape
+        if np.isfinite(a.sum()) or np.isfinite(a).all():  # (a huge sum may overflow)
+            return a
     try:
         a = np.asarray(action)
     except Exception as e:  # (ragged lists and the like)

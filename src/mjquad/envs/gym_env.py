@@ -71,7 +71,7 @@ class MjquadEnv(gym.Env):
                  **world_kwargs: Any) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode = {render_mode!r}: must be None or 'rgb_array'")
-        if not isinstance(normalize_actions, bool):
+        if not isinstance(normalize_actions, bool | np.bool_):
             raise TypeError(f"normalize_actions = {normalize_actions!r}: must be True or False")
         if render_mode == "rgb_array":
             render_mod.gl_context_class()  # fail here, in one line, not at the first frame

@@ -58,7 +58,7 @@ class MjquadParallelEnv(ParallelEnv):
                  **world_kwargs: Any) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode = {render_mode!r}: must be None or 'rgb_array'")
-        if not isinstance(normalize_actions, bool):
+        if not isinstance(normalize_actions, bool | np.bool_):
             raise TypeError(f"normalize_actions = {normalize_actions!r}: must be True or False")
         if render_mode == "rgb_array":
             render_mod.gl_context_class()
@@ -67,6 +67,7 @@ class MjquadParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self.normalize_actions = normalize_actions
         self.possible_agents = [f"drone{i}" for i in range(w.n)]
+        self._known = frozenset(self.possible_agents)
         self.agents: list[str] = []
         c = w.scenario.comms
         self.radio = AgentRadio(w.n, LinkConfig(c.latency_s, c.loss, c.timeout_s),
@@ -127,7 +128,8 @@ class MjquadParallelEnv(ParallelEnv):
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict of agent name -> action, got "
                              f"{type(actions).__name__}")
-        unknown = [k for k in actions if k not in self.possible_agents]
+        known = self._known
+        unknown = [k for k in actions if k not in known]
         if unknown:  # (an action for an agent already done is ignored, as PettingZoo does)
             raise ValueError(f"actions for unknown agent(s) {unknown!r} (agents: "
                              f"{self.possible_agents})")

@@ -122,7 +122,7 @@ class World:
                  rate_bandwidth_radps: float = 10.0,
                  max_rate_radps: tuple[float, float, float] = actions_mod.MAX_RATE_RADPS
                  ) -> None:
-        if not isinstance(record, bool):
+        if not isinstance(record, bool | np.bool_):
             raise TypeError(f"record = {record!r}: must be True or False")
         if start not in STARTS:
             raise ValueError(f"start = {start!r}: must be one of {', '.join(STARTS)}")

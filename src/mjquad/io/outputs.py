@@ -8,7 +8,9 @@ stderr); :data:`EXIT_RUN_FAILED` the run ended early, its outputs still written.
 
 from __future__ import annotations
 
+import os
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
@@ -18,13 +20,13 @@ T = TypeVar("T")
 
 
 def check_writable(path: Path, flag: str) -> None:
-    """Fails before a long run, not after it, when an output cannot be written: the file is
-    opened for writing (created, then removed again, when it does not exist yet), so a
-    folder that refuses new files (permissions, a read-only or virtual file system) is found
-    out here.
+    """Fails before a long run, not after it, when an output cannot be written: the folder
+    must take a new file (a probe file of another name is created in it and removed, so a
+    folder that refuses files, on a read-only or virtual file system, is found out here; the
+    output itself is not touched) and an existing output must be writable.
 
     Args:
-        path: The output file.
+        path: The output file (a pipe or device such as /dev/stdout is fine).
         flag: The command-line flag that named it (for the message).
 
     Raises:
@@ -35,14 +37,13 @@ def check_writable(path: Path, flag: str) -> None:
             raise ValueError(f"{flag} = {path}: is a directory, expected a file path")
         if blocker := next((a for a in path.parents if a.exists() and not a.is_dir()), None):
             raise ValueError(f"cannot write {path} ({flag}): {blocker} is a file, not a folder")
+        if path.exists():  # a file, pipe or device: writable as it is
+            if not os.access(path, os.W_OK):
+                raise ValueError(f"cannot write {path} ({flag}): permission denied")
+            return
         path.parent.mkdir(parents=True, exist_ok=True)
-        if path.exists():
-            with open(path, "r+b"):  # (neither truncated nor changed)
-                pass
-        else:
-            with open(path, "xb"):
-                pass
-            path.unlink()
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=".mjquad-probe-"):
+            pass
     except OSError as e:
         raise ValueError(f"cannot write {path} ({flag}): {e.strerror or e}") from None
 

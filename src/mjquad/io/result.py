@@ -54,7 +54,8 @@ class Trajectory:
         The four estimator series default to the truth (p_W, v_W, the Euler angles of q_WB)
         when not given (perfect sensors; files saved before they existed). A full log
         (:class:`~mjquad.io.log.TrajectoryLog`) of perfect sensors shares the truth's arrays
-        for p_meas_W, p_est_W and v_est_W (stored once): those arrays are then read-only.
+        for p_meas_W, p_est_W and v_est_W (stored once): p_W and v_W, and those three,
+        are then read-only (``np.array(tr.p_W)`` gives a copy to edit in place).
     """
 
     t_s: np.ndarray

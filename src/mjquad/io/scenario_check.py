@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from mjquad.io.scenario import MAX_SEED, Scenario, from_dict
+from mjquad.io.scenario import MAX_SEED, Physics, Scenario, from_dict
 from mjquad.io.schema import dump
 
 
@@ -24,7 +24,10 @@ def check(sc: Scenario) -> Scenario:
     if not isinstance(sc, Scenario):
         raise TypeError(f"expected a Scenario (e.g. mjquad.io.scenario.load('hover')), got "
                         f"{type(sc).__name__} {sc!r:.60}")
-    from_dict(dump(sc), source=f"scenario {sc.name!r} ({sc.source})", default_name=sc.name,
+    doc = dump(sc)
+    if sc.physics.record_rate_hz == Physics().record_rate_hz:  # (the default: as if unset,
+        del doc["physics"]["record_rate_hz"]  # so the control rate caps it, as in a file)
+    from_dict(doc, source=f"scenario {sc.name!r} ({sc.source})", default_name=sc.name,
               events_by_end=False)
     return sc
 

@@ -17,6 +17,7 @@ import functools
 import math
 import typing
 from collections.abc import Callable, Iterable, Mapping
+from pathlib import PurePath
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -378,7 +379,8 @@ def dump(obj: Any) -> dict[str, Any]:
         if k.kind == "table":
             out[k.name] = dump(value) if dataclasses.is_dataclass(value) else value
         elif k.kind == "tables":
-            out[k.name] = ([{f.name: _plain(getattr(t, f.name))
+            out[k.name] = ([t if isinstance(t, dict) or not dataclasses.is_dataclass(t) else
+                            {f.name: _plain(getattr(t, f.name))
                              for f in dataclasses.fields(k.item)} for t in value]
                            if isinstance(value, tuple | list) else value)
         else:
@@ -390,6 +392,8 @@ def _plain(value: Any) -> Any:
     """``value`` as TOML's types: tuples and arrays as lists, numpy scalars as numbers."""
     if hasattr(value, "tolist"):  # a numpy array or scalar
         value = value.tolist()
+    if isinstance(value, PurePath):  # (a gain file given as a Path)
+        return str(value)
     if isinstance(value, tuple | list):
         return [_plain(v) for v in value]
     return value

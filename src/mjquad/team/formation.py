@@ -241,7 +241,7 @@ def plan_transition(start_B: np.ndarray, shape_B: np.ndarray, guard_m: float) ->
             or not (np.isfinite(start_B).all() and np.isfinite(shape_B).all()):
         raise ValueError(f"plan_transition needs the members' offsets and the shape's slots, "
                          f"both (m, 3) and finite: got {start_B.shape} and {shape_B.shape}")
-    validate.number("plan_transition guard_m", guard_m, lo=0.0)
+    validate.number("plan_transition guard_m", guard_m, lo=0.0, finite=False)  # (inf: all)
     bound = min(min_distance(start_B), min_distance(shape_B))
     want = min(guard_m, bound)
 
