@@ -128,3 +128,12 @@ def test_fit_thrust_quotes_the_thrust_a_relative_fit_cannot_take(tmp_path, capsy
     table.write_text("rpm,thrust_n\n1000,0.1\n2000,-1\n3000,1.2\n4000,2.0\n")
     err = _one_line_error(["fit-thrust", "--table", table], capsys)
     assert f"{table}: thrust_n = -1 at rpm = 2000: a relative fit needs every thrust_n > 0" in err
+
+
+def test_the_default_departure_never_trips_the_rule(tmp_path, capsys):
+    """A short run with a route but no depart_s (default 5 s) just takes off: it flies."""
+    path = tmp_path / "short.toml"
+    path.write_text("duration_s = 3.0\n[mission]\nwaypoints_m = [[10, 0]]\n")
+    rc = cli.main(["simulate", "--scenario", str(path), "--no-record", "--quiet",
+                   "--metrics", str(tmp_path / "m.json"), "--result", str(tmp_path / "r.npz")])
+    assert rc == 0, capsys.readouterr().err

@@ -158,18 +158,20 @@ def file_rules(sc: Scenario, raw: dict[str, Any]) -> None:
     """
     _reconfigure_rule(sc)
     _wind_keys_rule(sc, raw)
-    departure_rule(sc)
+    departure_rule(sc, raw)
 
 
-def departure_rule(sc: Scenario) -> None:
-    """With ``mission.waypoints_m`` given, ``mission.depart_s`` is before the end (a file's
-    rule, and a sweep's overrides' too: a program may shorten a run on purpose).
+def departure_rule(sc: Scenario, raw: dict[str, Any]) -> None:
+    """With ``mission.waypoints_m`` given, a ``mission.depart_s`` the document sets is before
+    the end (a file's rule, and a sweep's overrides' too: a program may shorten a run on
+    purpose; the default departure, 5 s, never trips it: a short run may just take off).
 
     Raises:
         SchemaError: naming ``mission.depart_s``.
     """
     mi = sc.mission
-    if mi.waypoints_m and mi.depart_s >= sc.duration_s:
+    given = isinstance(raw.get("mission"), dict) and "depart_s" in raw["mission"]
+    if given and mi.waypoints_m and mi.depart_s >= sc.duration_s:
         raise SchemaError("mission.depart_s", mi.depart_s,
                           f"must be before duration_s = {sc.duration_s} (else the team never "
                           "leaves for mission.waypoints_m)")

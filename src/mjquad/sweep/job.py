@@ -287,7 +287,7 @@ def materialise(job: Job, *, gains: bool = True) -> Payload:
         sc = scenario_mod.from_dict(copy.deepcopy(document), source=str(path),
                                     default_name=path.stem)
         try:
-            departure_rule(sc)
+            departure_rule(sc, document)
         except SchemaError as e:
             raise ScenarioError(f"{path}: {e}") from None
     except ScenarioError as e:
