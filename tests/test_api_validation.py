@@ -308,3 +308,14 @@ def test_what_the_checks_must_keep_accepting(hover, tmp_path):
     check_writable(Path("/dev/stdout"), "--metrics")
     check_writable(tmp_path / "new" / "m.json", "--metrics")
     assert [p.name for p in (tmp_path / "new").iterdir()] == []  # (the probe is removed)
+
+
+def test_a_program_may_fly_what_a_file_may_not():
+    """The loader's safety rules are a file's: a team set 1.5 m apart in code builds (to see
+    what happens), while each value is still checked."""
+    sc = scenario.load("free")
+    close = dataclasses.replace(sc, duration_s=0.2, team=dataclasses.replace(
+        sc.team, size=3, formation="custom",
+        offsets_m=((0.0, 0.0, 0.0), (0.0, 1.5, 0.0), (0.0, 20.0, 0.0))))
+    assert scenario_check.check(close) is close
+    assert sim.run(close).status in ("completed", "collision")

@@ -379,20 +379,18 @@ def read_document(path: Path) -> dict[str, Any]:
 
 
 def from_dict(raw: dict[str, Any], *, source: str = "<memory>",
-              default_name: str = "scenario", events_by_end: bool = True) -> Scenario:
+              default_name: str = "scenario") -> Scenario:
     """Validates a parsed TOML document; see :func:`load`.
 
     Args:
         raw: The document, as :mod:`tomllib` parses it.
         source: File name that prefixes error messages (and is stored in the scenario).
         default_name: The scenario's name when the document gives none.
-        events_by_end: Refuse failures and reconfigurations after ``duration_s`` (False:
-            a run shortened in code flies without them).
     """
     try:
         sc = load_schema(Scenario, raw, defaults={"name": default_name, "source": source})
         sc = _derived_defaults(sc, raw)
-        rules(sc, raw, events_by_end=events_by_end)
+        rules(sc, raw)
         sc = _gains_beside(sc)
     except SchemaError as e:
         raise ScenarioError(f"{source}: {e}") from None

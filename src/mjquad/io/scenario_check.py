@@ -8,15 +8,18 @@ from typing import Any
 
 import numpy as np
 
-from mjquad.io.scenario import MAX_SEED, Physics, Scenario, from_dict
-from mjquad.io.schema import dump
+from mjquad.io.scenario import MAX_SEED, Scenario, ScenarioError
+from mjquad.io.schema import SchemaError, dump
+from mjquad.io.schema import load as load_schema
 
 
 def check(sc: Scenario) -> Scenario:
-    """A Scenario made or changed in code (``dataclasses.replace``) validated as
-    :func:`from_dict` validates a document: every key's value and the cross-key rules (not
-    the file-only ones, and a failure or reconfiguration after the end is allowed: a run
-    shortened in code); returns it unchanged.
+    """A Scenario made or changed in code (``dataclasses.replace``) checked as the loader
+    checks each key of a document (type, range, finite), plus what the build needs to hold
+    together (the leader in the team, one custom offset per drone, the control period a
+    whole number of physics steps); returns it unchanged. The loader's other cross-key rules
+    (safe spacing, obstacles clear of the start, events before the end, ...) are a file's:
+    a program may fly such a team on purpose, as a test of what happens.
 
     Raises:
         ScenarioError: naming the first bad key and value; TypeError for no Scenario.
@@ -24,11 +27,22 @@ def check(sc: Scenario) -> Scenario:
     if not isinstance(sc, Scenario):
         raise TypeError(f"expected a Scenario (e.g. mjquad.io.scenario.load('hover')), got "
                         f"{type(sc).__name__} {sc!r:.60}")
-    doc = dump(sc)
-    if sc.physics.record_rate_hz == Physics().record_rate_hz:  # (the default: as if unset,
-        del doc["physics"]["record_rate_hz"]  # so the control rate caps it, as in a file)
-    from_dict(doc, source=f"scenario {sc.name!r} ({sc.source})", default_name=sc.name,
-              events_by_end=False)
+    where = f"scenario {sc.name!r} ({sc.source})"
+    try:
+        load_schema(Scenario, dump(sc), defaults={"name": sc.name, "source": sc.source})
+        t, ph = sc.team, sc.physics
+        if t.leader >= t.size:
+            raise SchemaError("team.leader", t.leader, f"must be < team.size = {t.size}")
+        if t.offsets_m and len(t.offsets_m) != t.size:
+            raise SchemaError("team.offsets_m", [list(o) for o in t.offsets_m],
+                              f"needs one offset per drone (team.size = {t.size})")
+        ratio = ph.control_timestep_s / ph.timestep_s
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise SchemaError("physics.control_timestep_s", ph.control_timestep_s,
+                              f"must be an integer multiple of physics.timestep_s = "
+                              f"{ph.timestep_s}")
+    except SchemaError as e:
+        raise ScenarioError(f"{where}: {e}") from None
     return sc
 
 

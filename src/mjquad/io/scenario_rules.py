@@ -24,7 +24,7 @@ WIND_KEYS = {"none": (), "constant": ("speed_mps", "direction"),
              "turbulence": ("speed_mps", "direction", "intensity", "sigma_mps", "height_m")}
 
 
-def rules(sc: Scenario, raw: dict[str, Any], *, events_by_end: bool = True) -> None:
+def rules(sc: Scenario, raw: dict[str, Any]) -> None:
     """The rules that involve several keys (the loader has checked each key on its own).
 
     Args:
@@ -86,7 +86,7 @@ def rules(sc: Scenario, raw: dict[str, Any], *, events_by_end: bool = True) -> N
         if r.formation == "custom":
             raise SchemaError(f"reconfigure[{k}].formation", r.formation,
                               "reconfiguring to 'custom' is not supported (give a named shape)")
-        if events_by_end and r.at_s > sc.duration_s:
+        if r.at_s > sc.duration_s:
             raise SchemaError(f"reconfigure[{k}].at_s", r.at_s,
                               f"is after duration_s = {sc.duration_s}")
         if k and r.at_s < sc.reconfigure[k - 1].at_s:
@@ -96,7 +96,7 @@ def rules(sc: Scenario, raw: dict[str, Any], *, events_by_end: bool = True) -> N
     for k, f in enumerate(sc.failures):
         if f.drone >= t.size:
             raise SchemaError(f"failures[{k}].drone", f.drone, f"must be < team.size = {t.size}")
-        if events_by_end and f.at_s > sc.duration_s:
+        if f.at_s > sc.duration_s:
             raise SchemaError(f"failures[{k}].at_s", f.at_s,
                               f"is after duration_s = {sc.duration_s}")
         first = next(j for j, g in enumerate(sc.failures) if g.drone == f.drone)
