@@ -227,8 +227,10 @@ def _progress(args: argparse.Namespace, total_s: float):
 
 def _check_seed(seed: int | None) -> None:
     """``--seed`` within the range the environment's random state takes (exit 2)."""
-    if seed is not None and not 0 <= seed <= 2**32 - 1:
-        raise ValueError(f"--seed = {seed}: must be an integer in 0 .. 4294967295 (2**32 - 1)")
+    from mjquad.io.scenario_check import check_seed
+
+    if seed is not None:
+        check_seed(seed, "--seed")
 
 
 def _check_outputs(outputs: dict[str, Path], source: str) -> None:

@@ -46,13 +46,15 @@ def check(sc: Scenario) -> Scenario:
     return sc
 
 
-def check_seed(seed: Any) -> int:
-    """``seed`` if it is an integer in 0 .. :data:`MAX_SEED` (numpy integers too).
+def check_seed(seed: Any, name: str = "seed") -> int:
+    """``seed`` if it is an integer in 0 .. :data:`MAX_SEED` (numpy integers too); ``name``
+    is what the message calls it (``--seed`` on a command line).
 
     Raises:
         ValueError: naming the seed.
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) \
             or not 0 <= int(seed) <= MAX_SEED:
-        raise ValueError(f"seed = {seed!r}: must be an integer in 0 .. {MAX_SEED} (2**32 - 1)")
+        raise ValueError(f"{name} = {seed!r}: must be an integer in 0 .. {MAX_SEED} "
+                         "(2**32 - 1)")
     return int(seed)

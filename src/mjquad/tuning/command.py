@@ -14,6 +14,7 @@ from typing import Any
 
 from mjquad import tuning
 from mjquad.io.outputs import EXIT_OK, check_writable, interrupted, write_or_fail
+from mjquad.io.scenario_check import check_seed
 
 
 def add_parser(sub: Any, controllers: tuple[str, ...]) -> None:
@@ -48,9 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from mjquad.io.interrupt import StopSignals
 
     with StopSignals() as signals:
-        if not 0 <= args.seed <= 2**32 - 1:
-            raise ValueError(f"--seed = {args.seed}: must be an integer in 0 .. 4294967295 "
-                             "(2**32 - 1)")
+        check_seed(args.seed, "--seed")
         base = gains_mod.load(args.controller, args.gains)
         out = args.out or Path("runs") / f"{args.controller}_tuned_{args.loop}.toml"
         check_writable(out, "--out")
